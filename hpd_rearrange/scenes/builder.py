@@ -108,9 +108,13 @@ def joint_frame(link: Link) -> sapien.Pose:
 def _build_articulation(art_builder, name: str):
     """ManiSkill's builder takes a name; SAPIEN's has none, so name the result afterwards."""
     if "name" in inspect.signature(art_builder.build).parameters:
-        return art_builder.build(name=name, fix_root_link=True)
-    art = art_builder.build(fix_root_link=True)
-    art.name = name
+        art = art_builder.build(name=name, fix_root_link=True)
+    else:
+        art = art_builder.build(fix_root_link=True)
+        art.name = name
+    # Child links are created at the origin; setting q = 0 moves them onto their joints now
+    # rather than at the first physics step (which a renderer or contact query may precede).
+    art.set_qpos(art.get_qpos() * 0)
     return art
 
 

@@ -121,7 +121,7 @@ class OccupancyGrid:
         p = self.path(start, goal)
         if p is None:
             return None
-        return float(sum(math.dist(a, b) for a, b in zip(p[:-1], p[1:])))
+        return float(sum(math.dist(a, b) for a, b in zip(p[:-1], p[1:], strict=True)))
 
 
 def _box_rect(b) -> tuple[float, float, float, float]:

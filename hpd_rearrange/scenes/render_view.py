@@ -88,12 +88,12 @@ def render_overview(scene, spec: SceneSpec, width=1024, height=768) -> np.ndarra
 
 
 def render_robot_view(scene, episode, width=640, height=480) -> np.ndarray:
-    """From just above the robot's head toward the target object."""
+    """From the robot's head (just in front of it, at 1.3 m) toward the target object."""
     x, y, _ = episode.robot_start
     tx, ty, tz = episode.target.pose[:3]
     d = math.hypot(tx - x, ty - y)
     ux, uy = ((tx - x) / d, (ty - y) / d) if d > 1e-6 else (1.0, 0.0)
-    eye = (x - 0.6 * ux, y - 0.6 * uy, 1.6)
+    eye = (x + 0.3 * ux, y + 0.3 * uy, 1.3)
     return _snap(scene, look_at(eye, (tx, ty, tz)), width, height, 70)
 
 
