@@ -26,10 +26,10 @@ from ..io_utils import atomic_write_bytes, gzip_bytes
 from ..scenes.spec import canonical_json
 from ..scenes.store import SceneStore, default_store
 from .generator import DEFAULT_EPISODE_COUNTS, generate_dataset
-from .schema import EPISODE_SPLITS, EpisodeDataset, episode_from_dict, save_dataset
+from .schema import EPISODE_SPLITS, SCENE_SPLIT_OF, EpisodeDataset, episode_from_dict, save_dataset
 from .store import load_episodes
 
-CHUNK = 250
+DEFAULT_CHUNK = 250
 
 
 def _chunk_job(job) -> tuple[int, bytes, dict]:
@@ -42,7 +42,7 @@ def _chunk_job(job) -> tuple[int, bytes, dict]:
     return start, gzip_bytes(canonical_json(ds.to_dict()).encode()), ds.stats
 
 
-def _load_chunk(path: Path, split: str, seed: int, start: int, num: int):
+def _load_chunk(path: Path, split: str, seed: int, start: int, num: int, validate: bool):
     import gzip
 
     try:
@@ -51,6 +51,8 @@ def _load_chunk(path: Path, split: str, seed: int, start: int, num: int):
     except Exception:  # noqa: BLE001 - an unreadable chunk is simply regenerated
         return None
     if data.get("split") != split or data.get("seed") != seed or [e.index for e in eps] != list(range(start, start + num)):
+        return None
+    if data.get("generator", {}).get("validated") != validate:
         return None
     return data
 
@@ -61,11 +63,13 @@ def _cmd_generate(args) -> int:
     parts = out.parent / f".{out.name}.parts"
     parts.mkdir(parents=True, exist_ok=True)
     store = SceneStore(Path(args.scenes_dir)) if args.scenes_dir else default_store()
+    store.scene_ids(SCENE_SPLIT_OF[args.split])  # fail now, not in a worker, if the scenes are missing
     jobs, done = [], {}
-    for start in range(0, num, CHUNK):
-        n = min(CHUNK, num - start)
+    chunk = args.chunk
+    for start in range(0, num, chunk):
+        n = min(chunk, num - start)
         path = parts / f"chunk_{start:06d}_{n}.json.gz"
-        data = _load_chunk(path, args.split, args.seed, start, n) if path.exists() else None
+        data = _load_chunk(path, args.split, args.seed, start, n, not args.no_validate) if path.exists() else None
         if data is not None:
             done[start] = data
         else:
@@ -80,7 +84,7 @@ def _cmd_generate(args) -> int:
     import gzip
 
     for start, blob, _stats in results:
-        n = min(CHUNK, num - start)
+        n = min(chunk, num - start)
         atomic_write_bytes(parts / f"chunk_{start:06d}_{n}.json.gz", blob)
         done[start] = json.loads(gzip.decompress(blob))
         bar.update(n)
@@ -156,7 +160,8 @@ def main(argv=None) -> int:
     g.add_argument("--num", type=int, default=None, help=f"episodes (default {DEFAULT_EPISODE_COUNTS})")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--out", required=True)
-    g.add_argument("--workers", type=int, default=1, help="processes (chunks of %d episodes each)" % CHUNK)
+    g.add_argument("--workers", type=int, default=1, help="worker processes, one chunk at a time each")
+    g.add_argument("--chunk", type=int, default=DEFAULT_CHUNK, help="episodes per resumable chunk")
     g.add_argument("--scenes-dir", default=None, help="scene root holding train/ and val/ (default: shipped)")
     g.add_argument("--no-validate", action="store_true", help="skip the physics validation (debug only)")
     g.set_defaults(func=_cmd_generate)

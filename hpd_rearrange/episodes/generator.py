@@ -17,6 +17,7 @@ the same stream is tried, and the reason is counted.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -164,7 +165,7 @@ class EpisodeSampler:
         occupied = [(target_pose, kind.footprint_radius, start), (goal_pose, kind.footprint_radius, goal_slot)]
         distractors = []
         open_slots = _slots(spec, enclosed=False)
-        for k in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
+        for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
             dkind = OBJECT_KINDS[kinds[int(rng.integers(len(kinds)))]]
             cands = [s for s in open_slots if _fits(dkind, s.surface)]
             if not cands:
@@ -183,7 +184,7 @@ class EpisodeSampler:
             container = Container(start.rec.id, start.rec.kind, link, f"{start.rec.id}_{link}_joint")
         return EpisodeSpec(
             episode_id=f"{self.split}_{index:05d}" if self.seed == 0 else f"{self.split}_s{self.seed}_{index:05d}",
-            split=self.split, index=index, scene_id=spec.scene_id, scene_hash=spec.content_hash(),
+            split=self.split, index=index, scene_id=spec.scene_id, scene_hash=self.store.scene_hash(spec.scene_id),
             difficulty=difficulty, robot_start=robot_start,
             target=PlacedObject("target", kind.name, target_pose, start.rec.id, start.surface.id),
             goal=Goal(tuple(goal_pose[:3]), goal_slot.rec.id, goal_slot.surface.id),
@@ -272,6 +273,6 @@ def generate_dataset(split: str, num: int, seed: int, store: SceneStore, cfg: Ep
              "rejection_rate": round(sum(rejections.values()) / max(proposals, 1), 4)}
     return EpisodeDataset(split=split, seed=seed, scene_split=SCENE_SPLIT_OF[split], episodes=episodes,
                           generator={"name": "hpd_rearrange.episodes.generator", "version": EPISODE_GENERATOR_VERSION,
-                                     "config": asdict(cfg), "validated": validator is not None,
-                                     "scenes": {sid: store.get(sid).content_hash() for sid in sampler.scene_ids}},
+                                     "config": json.loads(json.dumps(asdict(cfg))), "validated": validator is not None,
+                                     "scenes": {sid: store.scene_hash(sid) for sid in sampler.scene_ids}},
                           stats=stats)

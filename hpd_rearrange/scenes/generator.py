@@ -13,6 +13,7 @@ Train and val scenes come from disjoint seed streams, so no evaluation scene is 
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, replace
 
@@ -311,6 +312,6 @@ def _try_layout(rng, cfg: SceneGenConfig, split, index, seed, attempt) -> SceneS
         wall_height=cfg.wall_height, wall_thickness=t, rooms=rooms, walls=tuple(walls),
         doorways=tuple(doorways), receptacles=tuple(placed),
         generator={"name": "hpd_rearrange.scenes.generator", "version": GENERATOR_VERSION,
-                   "attempt": attempt, "config": asdict(cfg)},
+                   "attempt": attempt, "config": json.loads(json.dumps(asdict(cfg)))},  # JSON-native
     )
     return spec if _reachable(spec) else None

@@ -55,6 +55,7 @@ class SceneStore:
     def __init__(self, root: Path | None = None):
         self.root = Path(root) if root is not None else data_root() / "scenes"
         self._cache: dict[str, SceneSpec] = {}
+        self._hash: dict[str, str] = {}  # content hash of each cached scene, computed once
         self._index: dict[str, dict[str, str]] = {}
 
     def index(self, split: str) -> dict[str, str]:
@@ -71,6 +72,10 @@ class SceneStore:
                 raise SpecError(f"{path}: malformed scene index ({e!r})") from e
         return self._index[split]
 
+    def scene_hash(self, scene_id: str) -> str:
+        self.get(scene_id)
+        return self._hash[scene_id]
+
     def scene_ids(self, split: str) -> list[str]:
         return list(self.index(split))
 
@@ -81,10 +86,11 @@ class SceneStore:
             if listed is None:
                 raise SpecError(f"{scenes_dir(split, self.root) / INDEX_NAME}: no scene {scene_id!r}")
             self._cache[scene_id] = load_scene_file(scenes_dir(split, self.root) / f"{scene_id}.json", listed)
+            self._hash[scene_id] = listed  # load_scene_file verified it
         spec = self._cache[scene_id]
-        if expected_hash is not None and spec.content_hash() != expected_hash:
+        if expected_hash is not None and self._hash[scene_id] != expected_hash:
             raise SpecError(
-                f"scene {scene_id!r} in {self.root} has hash {spec.content_hash()!r}, the episode expects "
+                f"scene {scene_id!r} in {self.root} has hash {self._hash[scene_id]!r}, the episode expects "
                 f"{expected_hash!r}: the episode was made for a different version of this scene"
             )
         return spec
