@@ -1,0 +1,152 @@
+"""Recurrent PPO: GAE, the per-task loss mean, minibatches, truncation bootstrap, and learning
+a memory task that needs the LSTM."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hpd_rearrange.algos import PPOConfig, RecurrentPPO, RolloutCollector, RolloutStorage
+from hpd_rearrange.algos.ppo import linear_schedule, task_mean
+from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
+from hpd_rearrange.envs.config import EnvConfig
+from tests.toy_envs import obs_space, small_policy
+
+
+def make_storage(num_steps, tasks, hidden=(2, 16)):
+    return RolloutStorage(num_steps, len(tasks), obs_space(), hidden, 10, 4, torch.tensor(tasks))
+
+
+def test_gae_matches_a_hand_computation_and_cuts_at_episode_ends():
+    st = make_storage(3, [0])
+    st.rewards[:, 0] = torch.tensor([1.0, 2.0, 3.0])
+    st.values[:3, 0] = torch.tensor([0.5, 0.25, 0.75])
+    st.dones[:, 0] = torch.tensor([False, True, False])
+    g, lam, v_last = 0.9, 0.8, 2.0
+    st.compute_returns(torch.tensor([v_last]), torch.tensor([g]), lam)
+    d2 = 3.0 + g * v_last - 0.75
+    d1 = 2.0 - 0.25  # episode ended at t=1: no bootstrap
+    d0 = 1.0 + g * 0.25 - 0.5
+    expected = [d0 + g * lam * d1, d1, d2]
+    assert st.advantages[:, 0].tolist() == pytest.approx(expected, abs=1e-6)
+    assert st.returns[:, 0].tolist() == pytest.approx([e + v for e, v in zip(expected, [0.5, 0.25, 0.75], strict=True)], abs=1e-6)
+
+
+def test_rl_loss_is_the_mean_of_per_task_means():
+    values = torch.tensor([[1.0, 2.0, 3.0, 10.0]])  # task 0 has three samples, task 3 one
+    tasks = torch.tensor([0, 0, 0, 3])
+    assert task_mean(values, tasks, 5).item() == pytest.approx((2.0 + 10.0) / 2)
+
+
+def test_minibatches_cover_every_sequence_once_and_spread_tasks():
+    tasks = [0, 0, 0, 0, 1, 1, 2, 2]
+    st = make_storage(8, tasks)
+    st.hidden_h.copy_(torch.arange(9).view(9, 1, 1, 1).float().expand_as(st.hidden_h))
+    seen = []
+    for mb in st.minibatches(2, 4, st.advantages, torch.Generator().manual_seed(0)):
+        assert sorted(set(mb.task_ids.tolist())) == [0, 1, 2]  # every task in every minibatch
+        assert mb.obs["joint"].shape[:2] == (4, mb.task_ids.numel())
+        starts = mb.hidden[0][0, :, 0]  # the stored state at each sequence's start time
+        seen += [(int(t), int(s)) for t, s in zip(mb.task_ids, starts, strict=True)]
+    assert len(seen) == 8 * 2  # 8 columns × 2 chunks of 4 steps
+    assert sorted(s for _, s in seen) == [0] * 8 + [4] * 8
+
+
+def test_learning_rate_decays_linearly_to_zero():
+    sched = linear_schedule(PPOConfig(lr=3e-4, lr_final=0.0), total_updates=10)
+    assert [sched(u) for u in (0, 5, 10, 20)] == pytest.approx([1.0, 0.5, 0.0, 0.0])
+    pol = small_policy()
+    ppo = RecurrentPPO(pol, PPOConfig(lr=3e-4), total_updates=4)
+    lrs = []
+    for _ in range(4):
+        lrs.append(ppo.optimizer.param_groups[0]["lr"])
+        ppo.optimizer.step()
+        ppo.scheduler.step()
+    assert lrs == pytest.approx([3e-4, 2.25e-4, 1.5e-4, 0.75e-4])
+
+
+class RecordingEnv:
+    """Wraps a toy env and remembers what its last step returned."""
+
+    def __init__(self, env):
+        self.env = env
+        self.log = []
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, seed=None):
+        return self.env.reset(seed=seed)
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.log.append(out)
+        return out
+
+
+def test_time_limit_truncation_is_bootstrapped_with_the_final_observation():
+    env = RecordingEnv(make_toy_env(EnvConfig(tasks={"main": 2, "navigate": 2}, max_episode_steps=3),
+                                    ToyEnvConfig(kind="rearrange")))
+    pol = small_policy()
+    cfg = PPOConfig(rollout_steps=5)
+    st = RolloutStorage(5, env.num_envs, env.single_observation_space, (2, 16), 10, 4, env.task_index)
+    gamma = cfg.gammas(env.task_index)
+    col = RolloutCollector(env, pol, st, gamma)
+    col.start(seed=0)
+    col.collect(cfg.gae_lambda)
+    t = 2  # every episode is cut at its third step
+    _, reward, terminated, truncated, info = env.log[t]
+    rows = truncated & ~terminated
+    assert rows.any()
+    with torch.no_grad():
+        h = (st.hidden_h[t + 1].transpose(0, 1), st.hidden_c[t + 1].transpose(0, 1))
+        # hidden[t+1] is the state after consuming obs[t]: the state the final obs follows.
+        v = pol.step(info["final_obs"], h, torch.zeros(env.num_envs, dtype=torch.bool), env.task_index).value
+    expected = torch.where(rows, reward + gamma * v, reward)
+    torch.testing.assert_close(st.rewards[t], expected)
+    assert bool(st.dones[t].all()) and bool(st.episode_starts[t + 1].all())
+
+
+def test_non_finite_rewards_are_a_clear_error():
+    class NaNEnv(RecordingEnv):
+        def step(self, action):
+            obs, r, te, tr, info = self.env.step(action)
+            return obs, r * float("nan"), te, tr, info
+
+    env = NaNEnv(make_toy_env(EnvConfig(tasks={"main": 2}), ToyEnvConfig(kind="memory")))
+    st = RolloutStorage(4, 2, env.single_observation_space, (2, 16), 10, 4, env.task_index)
+    col = RolloutCollector(env, small_policy(), st, torch.full((2,), 0.99))
+    col.start(seed=0)
+    with pytest.raises(FloatingPointError, match="reward"):
+        col.collect(0.95)
+
+
+def test_the_memory_task_cannot_be_solved_without_memory():
+    """At the decision step the observation is the same whatever the cue was."""
+    env = make_toy_env(EnvConfig(tasks={"main": 64}), ToyEnvConfig(kind="memory", memory_length=4))
+    obs = env.reset(seed=0)
+    cue = env.cue.clone()
+    assert (obs["goal"][:, 0] == cue).all() and set(cue.tolist()) == {-1.0, 1.0}
+    for _ in range(4):
+        obs, *_ = env.step(torch.zeros(64, 10))
+    for key, value in obs.items():
+        assert torch.equal(value[cue > 0][:1].expand(int((cue < 0).sum()), *value.shape[1:]), value[cue < 0]), key
+
+
+def test_recurrent_ppo_learns_the_memory_task():
+    torch.manual_seed(0)
+    env = make_toy_env(EnvConfig(tasks={"main": 32}, seed=0), ToyEnvConfig(kind="memory", memory_length=4))
+    pol = small_policy(hidden_size=32, num_layers=1, state_mlp=[32], log_std_init=-0.5)
+    cfg = PPOConfig(rollout_steps=16, epochs=4, num_minibatches=2, lr=3e-3, lr_schedule="constant",
+                    entropy_coef=0.0, max_grad_norm=0.5)
+    st = RolloutStorage(cfg.rollout_steps, env.num_envs, env.single_observation_space, (1, 32), 10, 4, env.task_index)
+    ppo = RecurrentPPO(pol, cfg, total_updates=60)
+    col = RolloutCollector(env, pol, st, cfg.gammas(env.task_index))
+    col.start(seed=0)
+    history = []
+    for _ in range(60):
+        episodes, _ = col.collect(cfg.gae_lambda)
+        ppo.update(st)
+        history.append(sum(e.success for e in episodes) / len(episodes))
+    assert sum(history[:3]) / 3 < 0.7  # starts at chance
+    assert sum(history[-5:]) / 5 >= 0.95, history
