@@ -126,16 +126,23 @@ class BuiltScene:
     objects: dict = field(default_factory=dict)  # object name → actor
 
 
-def build_receptacle(scene, rec: Receptacle, name_prefix: str = "", visual: bool = True):
+def _restrict(builder, scene_idxs):
+    """ManiSkill builders can target a subset of parallel sub-scenes (GPU simulation)."""
+    if scene_idxs is not None:
+        builder.set_scene_idxs(scene_idxs)
+    return builder
+
+
+def build_receptacle(scene, rec: Receptacle, name_prefix: str = "", visual: bool = True, scene_idxs=None):
     """Build one receptacle: a static actor (open kinds) or a fixed-root articulation."""
     mat = _material(scene, FURNITURE_FRICTION)
     if not rec.articulated:
-        b = scene.create_actor_builder()
+        b = _restrict(scene.create_actor_builder(), scene_idxs)
         for part in rec.parts:
             add_box(b, part, mat, visual=visual)
         b.set_initial_pose(receptacle_pose(rec))
         return b.build_static(name_prefix + rec.id)
-    ab = scene.create_articulation_builder()
+    ab = _restrict(scene.create_articulation_builder(), scene_idxs)
     root = ab.create_link_builder()
     root.set_name(f"{rec.id}_body")
     for part in rec.parts:
@@ -157,8 +164,8 @@ def build_receptacle(scene, rec: Receptacle, name_prefix: str = "", visual: bool
 
 
 def build_object(scene, kind: ObjectKind, name: str, pose: sapien.Pose, body_type: str = "dynamic",
-                 visual: bool = True):
-    b = scene.create_actor_builder()
+                 visual: bool = True, scene_idxs=None):
+    b = _restrict(scene.create_actor_builder(), scene_idxs)
     mat = _material(scene, OBJECT_FRICTION)
     for p in kind.parts:
         add_primitive(b, p, mat, kind.color, visual=visual)
@@ -181,7 +188,7 @@ def _set_mass(actor, mass: float) -> None:
 
 
 def build_structure(scene, spec: SceneSpec, name_prefix: str = "", floor: bool = True, receptacles=None,
-                    visual: bool = True) -> BuiltScene:
+                    visual: bool = True, scene_idxs=None) -> BuiltScene:
     """Walls, floor and receptacles (all, or only the ids in `receptacles`).
 
     `visual=False` builds collision shapes only, for scenes without a render system.
@@ -190,13 +197,13 @@ def build_structure(scene, spec: SceneSpec, name_prefix: str = "", floor: bool =
     mat = _material(scene, FURNITURE_FRICTION)
     if floor:
         x0, y0, x1, y1 = spec.bounds
-        b = scene.create_actor_builder()
+        b = _restrict(scene.create_actor_builder(), scene_idxs)
         fl = Box("floor", ((x0 + x1) / 2, (y0 + y1) / 2, -0.05), ((x1 - x0) / 2, (y1 - y0) / 2, 0.05), FLOOR_COLOR)
         add_box(b, fl, mat, visual=visual)
         b.set_initial_pose(sapien.Pose())
         built.static["floor"] = b.build_static(name_prefix + "floor")
     if spec.walls:
-        b = scene.create_actor_builder()
+        b = _restrict(scene.create_actor_builder(), scene_idxs)
         for w in spec.walls:
             add_box(b, w, mat, visual=visual)
         b.set_initial_pose(sapien.Pose())
@@ -204,6 +211,6 @@ def build_structure(scene, spec: SceneSpec, name_prefix: str = "", floor: bool =
     for rec in spec.receptacles:
         if receptacles is not None and rec.id not in receptacles:
             continue
-        handle = build_receptacle(scene, rec, name_prefix, visual=visual)
+        handle = build_receptacle(scene, rec, name_prefix, visual=visual, scene_idxs=scene_idxs)
         (built.articulations if rec.articulated else built.static)[rec.id] = handle
     return built

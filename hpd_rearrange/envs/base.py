@@ -1,0 +1,542 @@
+"""RearrangeEnv: the ManiSkill task base shared by the main task and the four sub-skills.
+
+One reset = one episode of an episode file: its apartment (SceneSpec) is built in SAPIEN, its
+objects spawned, and the task's start state set (the main task starts at the episode's robot
+start; each sub-skill derives its own start from the same episode, see `tasks.py`). Subclasses
+define the start state, the reward terms, success and failure.
+
+Observation (dict of float32 tensors, batch-first; no privileged relevance in it):
+
+| key | shape | meaning |
+|---|---|---|
+| head_depth, arm_depth | (1, S, S) | depth images in metres, clipped to [near, far] (`depth` mode only) |
+| joint | (7,) | arm joint positions, rad |
+| ee_pos | (3,) | gripper position in the base frame |
+| is_holding | (1,) | 1 while the gripper holds anything (object or handle) |
+| obj_start | (6,) | target's start position in the base frame, then in the gripper frame |
+| goal | (6,) | goal position in the base frame, then in the gripper frame |
+| task_id | (5,) | one-hot over (main, navigate, pick, place, open) |
+
+`info` per step: `success`, `fail`, stage flags `reached_object, opened, picked, reached_goal,
+placed` (latched within the episode), `drops`, `base_collisions`, `arm_collisions` (step counts),
+`relevance` (stage oracle, main task only), `reward_terms` (each term of the reward),
+`prior_reward` (the reward without the terms a prior easy-task policy never saw; SPD's R), and
+`task_index`.
+
+Simulation: 100 Hz physics, 20 Hz control (ManiSkill defaults). The time limit is applied here
+(truncation at `horizon` steps) rather than by a wrapper.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.agents.robots.fetch.fetch import FETCH_BASE_COLLISION_BIT, FETCH_WHEELS_COLLISION_BIT
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.structs import Actor, Pose
+
+from ..episodes.schema import EPISODE_SPLITS, EpisodeSpec
+from ..episodes.store import load_episodes, split_path
+from ..scenes.builder import build_object, build_structure, joint_frame
+from ..scenes.objects import OBJECT_KINDS
+from ..scenes.occupancy import OccupancyGrid
+from ..scenes.spec import Receptacle, SceneSpec, local_rect_aabb
+from ..scenes.store import SceneStore, default_store
+from .config import TASK_NAMES
+from .grasp import Graspable, MagicGrasp
+from .navigation import STANDING_REACH
+from .robot import ACTION_DIM, ARM_JOINTS, ARM_REST, CAMERA_FAR, CAMERA_NEAR, GRASP_DIM, FetchHPD, rest_qpos
+from .stage import stage_relevance
+
+SUCCESS_RADIUS = 0.15  # metres, object centre → goal
+OPEN_FRACTION = {"drawer_cabinet": 0.9, "fridge": 0.75}  # open-skill success, of the joint range
+FACING_TOLERANCE = 0.5  # rad, navigate success: base heading vs direction to the target
+BASE_LINKS = ("base_link", "torso_fixed_link", "l_wheel_link", "r_wheel_link", "torso_lift_link")
+ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
+             "forearm_roll_link", "wrist_flex_link", "wrist_roll_link")
+COLLISION_IMPULSE = 1e-3  # N·s per physics step; smaller contacts are resting touches
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_dataset(path: str, mtime: float):
+    """Episode files are loaded once per process (the train split has 11,791 episodes)."""
+    return load_episodes(path)
+
+
+def resolve_episodes(episodes: str) -> Path:
+    """A split name (train / easy / hard) or a path to an episode file."""
+    return split_path(episodes) if episodes in EPISODE_SPLITS else Path(episodes)
+
+
+def _entity_name(obj) -> str:
+    """Entity name of a ManiSkill sub-object (an entity, or a PhysX component of one)."""
+    return obj.name if isinstance(obj, sapien.Entity) else obj.entity.name
+
+
+def yaw_of(q: torch.Tensor) -> torch.Tensor:
+    """Yaw of (N, 4) wxyz quaternions."""
+    w, x, y, z = q.unbind(-1)
+    return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def wrap_angle(a: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+def to_frame(frame: Pose, points: torch.Tensor) -> torch.Tensor:
+    """World points (N, 3) expressed in the frames `frame` (N poses)."""
+    return (frame.inv() * Pose.create_from_pq(p=points)).p
+
+
+def link_open_aabb(rec: Receptacle, link_name: str, q: float):
+    """World AABB of a link's parts with its joint at q (an opened drawer or door as an obstacle)."""
+    link = rec.link(link_name)
+    frame = joint_frame(link)
+    if link.joint.type == "prismatic":
+        motion = sapien.Pose([q, 0.0, 0.0])
+    else:
+        motion = sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])  # about the joint's +x
+    xs, ys = [], []
+    for part in link.parts:
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                corner = [part.center[0] + sx * part.half_size[0], part.center[1] + sy * part.half_size[1], part.center[2]]
+                p = (frame * motion * frame.inv() * sapien.Pose(corner)).p
+                xs.append(p[0])
+                ys.append(p[1])
+    return local_rect_aabb(rec.pose, (min(xs), min(ys), max(xs), max(ys)))
+
+
+class RearrangeEnv(BaseEnv):
+    SUPPORTED_ROBOTS = None
+    SUPPORTED_OBS_MODES = ("state", "depth")
+    SUPPORTED_REWARD_MODES = ("dense", "sparse", "none")
+    TASK = "main"
+    HORIZON = 1500
+    PRIOR_EXCLUDED_TERMS: tuple[str, ...] = ()  # reward terms the prior (easy) task does not have
+
+    def __init__(self, *args, episodes: str = "train", difficulty: str | None = None, episode_order: str = "sample",
+                 grasp_mode: str = "magic", camera_size: int = 128, horizon: int | None = None,
+                 scene_store: SceneStore | None = None, obs_mode: str = "state", robot_uids=None, **kwargs):
+        if grasp_mode not in ("magic", "physical"):
+            raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
+        if episode_order not in ("sample", "sequential"):
+            raise ValueError(f"episode_order must be 'sample' or 'sequential', got {episode_order!r}")
+        if difficulty not in (None, "easy", "hard"):
+            raise ValueError(f"difficulty must be None, 'easy' or 'hard', got {difficulty!r}")
+        self.episode_path = resolve_episodes(episodes)
+        dataset = _cached_dataset(str(self.episode_path), os.path.getmtime(self.episode_path) if self.episode_path.exists() else 0.0)
+        self.episodes: list[EpisodeSpec] = self._usable(dataset.select(difficulty))
+        if not self.episodes:
+            raise ValueError(f"{self.episode_path}: no {difficulty or ''} episodes usable by task {self.TASK!r}")
+        self.difficulty = difficulty
+        self.episode_order = episode_order
+        self.grasp_mode = grasp_mode
+        self.horizon = int(horizon or self.HORIZON)
+        self.store = scene_store or default_store()
+        self.task_index = TASK_NAMES.index(self.TASK)
+        self._cursor = 0
+        self._grids: dict[str, OccupancyGrid] = {}
+        # A per-env agent class carries the camera settings: no class-level state is shared between envs.
+        agent_cls = type(f"FetchHPD_{camera_size}", (FetchHPD,),
+                         {"camera_size": camera_size, "with_cameras": obs_mode == "depth"})
+        super().__init__(*args, obs_mode=obs_mode, robot_uids=robot_uids or agent_cls, reconfiguration_freq=1, **kwargs)
+
+    # ------------------------------------------------------------------------------------------
+    # episodes and scene
+
+    def _usable(self, episodes: list[EpisodeSpec]) -> list[EpisodeSpec]:
+        """Episodes this task can start from (all of them, unless a sub-skill says otherwise)."""
+        return episodes
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.episodes)
+
+    def _choose_episode(self, env_i: int, options: dict) -> int:
+        forced = options.get("episode_index")
+        if forced is not None:
+            k = int(forced[env_i] if isinstance(forced, (list, tuple)) else forced)
+            if not 0 <= k < len(self.episodes):
+                raise IndexError(f"episode_index {k} is out of range: {self.episode_path} holds "
+                                 f"{len(self.episodes)} {self.difficulty or ''} episodes for task {self.TASK!r}")
+            return k
+        if self.episode_order == "sequential":
+            k = self._cursor % len(self.episodes)
+            self._cursor += 1
+            return k
+        return int(self._batched_episode_rng[env_i].randint(len(self.episodes)))
+
+    def grid(self, spec: SceneSpec) -> OccupancyGrid:
+        if spec.scene_id not in self._grids:
+            self._grids[spec.scene_id] = OccupancyGrid(spec)
+        return self._grids[spec.scene_id]
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        n = self.num_envs
+        self.episode_ids = [self._choose_episode(i, options) for i in range(n)]
+        self.ep = [self.episodes[k] for k in self.episode_ids]
+        self.spec = [self.store.get(e.scene_id, e.scene_hash) for e in self.ep]
+        self._arts, self._objects, self._graspables, targets = [], [], [], []
+        for i, (ep, spec) in enumerate(zip(self.ep, self.spec, strict=True)):
+            idxs = [i] if n > 1 else None
+            built = build_structure(self.scene, spec, name_prefix=f"e{i}_", scene_idxs=idxs)
+            # Fetch's wheels and base slide on the floor only if the floor ignores their collision bits.
+            for bit in (FETCH_WHEELS_COLLISION_BIT, FETCH_BASE_COLLISION_BIT):
+                built.static["floor"].set_collision_group_bit(group=2, bit_idx=bit, bit=1)
+            objects = {}
+            for obj in ep.objects:
+                p = obj.pose
+                objects[obj.name] = build_object(self.scene, OBJECT_KINDS[obj.kind], f"e{i}_{obj.name}",
+                                                 sapien.Pose(list(p[:3]), list(p[3:])), scene_idxs=idxs)
+            self._arts.append(built.articulations)
+            self._objects.append(objects)
+            targets.append(objects["target"])
+            graspables = [Graspable(name, "object", actor, sapien.Pose()) for name, actor in objects.items()]
+            for rid, art in built.articulations.items():
+                rec = spec.receptacle(rid)
+                for lk in rec.links:
+                    link = art.links_map[f"{rid}_{lk.name}"]
+                    offset = joint_frame(lk).inv() * sapien.Pose(list(lk.handle.center))
+                    graspables.append(Graspable(f"{rid}/{lk.name}", "handle", link, offset, rid, lk.name))
+            self._graspables.append(graspables)
+        self.target: Actor = Actor.merge(targets, "target") if n > 1 else targets[0]
+        dev = self.device
+        self.goal_pos = torch.tensor([e.goal.position for e in self.ep], dtype=torch.float32, device=dev)
+        self.obj_start_pos = torch.tensor([e.target.pose[:3] for e in self.ep], dtype=torch.float32, device=dev)
+        self.is_hard = torch.tensor([e.container is not None for e in self.ep], device=dev)
+        self._container = [self._container_info(i) for i in range(n)]
+
+    def _container_info(self, i: int):
+        """(articulation, joint index, kind, upper limit, handle world point at q=0) of the env's container."""
+        c = self.ep[i].container
+        if c is None:
+            return None
+        return self._joint_info(i, c.receptacle, c.link)
+
+    def _joint_info(self, i: int, rid: str, link_name: str):
+        art = self._arts[i][rid]
+        rec = self.spec[i].receptacle(rid)
+        names = [j.name for j in art.get_active_joints()]
+        j = names.index(f"{rid}_{link_name}_joint")
+        lk = rec.link(link_name)
+        handle = rec.to_world(lk.handle.center)
+        return dict(art=art, index=j, kind=rec.kind, upper=lk.joint.limits[1], rid=rid, link=link_name,
+                    handle=torch.tensor(handle, dtype=torch.float32, device=self.device))
+
+    def _after_reconfigure(self, options):
+        self._grasp = [MagicGrasp(self.agent.tcp, self._graspables[i], env_index=i, gpu=self.gpu_sim_enabled)
+                       for i in range(self.num_envs)]
+        # Robot links by role, as entity names (contacts report entities).
+        self._base_links = [lk for lk in self.agent.robot.links if lk.name.endswith(BASE_LINKS)]
+        self._arm_links = [lk for lk in self.agent.robot.links if lk.name.endswith(ARM_LINKS)]
+        self._robot_entities = {_entity_name(o) for lk in self.agent.robot.links for o in lk._objs}
+        self._base_entities = {_entity_name(o) for lk in self._base_links for o in lk._objs}
+        self._arm_entities = {_entity_name(o) for lk in self._arm_links for o in lk._objs}
+        joint_names = [j.name for j in self.agent.robot.get_active_joints()]
+        self._arm_qidx = torch.tensor([joint_names.index(n) for n in ARM_JOINTS], device=self.device)
+
+    # ------------------------------------------------------------------------------------------
+    # sensors
+
+    @property
+    def _default_human_render_camera_configs(self):
+        # Third-person view for videos: behind and above the robot, following it.
+        # Above wall height (2.5 m), so walls never hide the robot.
+        pose = sapien_utils.look_at(eye=[-0.9, 0.0, 3.2], target=[0.7, 0.0, 0.4])
+        return [CameraConfig("third_person", pose=pose, width=256, height=256, fov=1.2, near=0.05, far=30,
+                             mount=self.agent.base_link)]
+
+    # ------------------------------------------------------------------------------------------
+    # episode start
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            for i in env_idx.tolist():
+                self._grasp[i].release()
+                for art in self._arts[i].values():
+                    art.set_qpos(art.get_qpos() * 0)
+                    art.set_qvel(art.get_qvel() * 0)
+                for name, actor in self._objects[i].items():
+                    p = next(o for o in self.ep[i].objects if o.name == name).pose
+                    actor.set_pose(sapien.Pose(list(p[:3]), list(p[3:])))
+                    actor.set_linear_velocity(torch.zeros(3))
+                    actor.set_angular_velocity(torch.zeros(3))
+            base = torch.tensor([self._start_base(i) for i in env_idx.tolist()], dtype=torch.float32)
+            arm = torch.tensor([self._start_arm(i) for i in env_idx.tolist()], dtype=torch.float32)
+            q = self.agent.robot.get_qpos().clone()
+            q[env_idx] = rest_qpos(self.agent.robot, base, arm)
+            self.agent.robot.set_qpos(q)
+            self.agent.robot.set_qvel(self.agent.robot.get_qvel() * 0)
+            self._reset_trackers(env_idx)
+            self._task_initialize(env_idx)
+
+    def reset(self, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        # Reward deltas of a new episode start from its first state.
+        env_idx = (options or {}).get("env_idx")
+        snap = {k: v.clone() for k, v in self._last_state.items() if isinstance(v, torch.Tensor)}
+        if self._prev is None or env_idx is None or self._prev.keys() != snap.keys():
+            self._prev = snap
+        else:
+            for k in snap:
+                self._prev[k][env_idx] = snap[k][env_idx]
+        return obs, info
+
+    def _start_base(self, i: int) -> tuple[float, float, float]:
+        """Base (x, y, yaw) at the episode start: the episode's robot start for the main task."""
+        return tuple(self.ep[i].robot_start)
+
+    def _start_arm(self, i: int) -> tuple[float, ...]:
+        """Arm joint positions at the episode start: the tucked rest pose unless a task holds something."""
+        return ARM_REST
+
+    def _task_initialize(self, env_idx: torch.Tensor) -> None:
+        """Task-specific start state after the common one (opened containers, held objects)."""
+
+    def _reset_trackers(self, env_idx: torch.Tensor) -> None:
+        n, dev = self.num_envs, self.device
+        if not hasattr(self, "_flags") or self._flags["picked"].shape[0] != n:
+            self._flags = {k: torch.zeros(n, dtype=torch.bool, device=dev)
+                           for k in ("reached_object", "opened", "picked", "reached_goal", "placed")}
+            self._counts = {k: torch.zeros(n, dtype=torch.int32, device=dev)
+                            for k in ("drops", "base_collisions", "arm_collisions")}
+            self._prev = None
+            self._events = self._no_events()
+            self._events_counted = True
+        self._flags_before = {k: v.clone() for k, v in self._flags.items()}
+        for v in list(self._flags.values()) + list(self._counts.values()):
+            v[env_idx] = 0
+        self._prev_valid = torch.zeros(n, dtype=torch.bool, device=dev)
+
+    def _no_events(self):
+        z = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        return {"grasped_target": z.clone(), "released_target": z.clone(), "grasped_other": z.clone(),
+                "grasped_handle": z.clone()}
+
+    # ------------------------------------------------------------------------------------------
+    # stepping
+
+    def step(self, action):
+        action = torch.as_tensor(action, dtype=torch.float32, device=self.device)
+        if action.ndim == 1:
+            action = action[None]
+        if action.shape != (self.num_envs, ACTION_DIM):
+            raise ValueError(f"action must have shape ({self.num_envs}, {ACTION_DIM}) or ({ACTION_DIM},), "
+                             f"got {tuple(action.shape)}")
+        bad = ~torch.isfinite(action)
+        if bad.any():
+            env_i, dim = (int(v) for v in torch.nonzero(bad)[0])
+            raise ValueError(f"{self.TASK} env: action has a non-finite value {float(action[env_i, dim])} "
+                             f"at env {env_i}, dimension {dim}")
+        action = action.clamp(-1.0, 1.0)
+        self._events = self._no_events()
+        self._events_counted = False
+        self._flags_before = {k: v.clone() for k, v in self._flags.items()}
+        self._apply_grasp(torch.sign(action[:, GRASP_DIM]))
+        ctrl = action.clone()
+        # Magic grasp: fingers stay open. Physical: +1 closes (ManiSkill's Fetch gripper +1 opens).
+        ctrl[:, GRASP_DIM] = 1.0 if self.grasp_mode == "magic" else -action[:, GRASP_DIM]
+        obs, reward, terminated, _, info = super().step(ctrl)
+        truncated = (self.elapsed_steps >= self.horizon) & ~terminated
+        return obs, reward, terminated, truncated, info
+
+    def _apply_grasp(self, command: torch.Tensor) -> None:
+        """Magic grasp: command > 0 grasps (if nothing is held), < 0 releases, 0 keeps the state."""
+        if self.grasp_mode != "magic":
+            return
+        for i in range(self.num_envs):
+            g = self._grasp[i]
+            if command[i] > 0 and g.held is None:
+                item = g.nearest()
+                if item is not None:
+                    g.attach(item)
+                    key = {"object": "grasped_target" if item.name == "target" else "grasped_other",
+                           "handle": "grasped_handle"}[item.kind]
+                    self._events[key][i] = True
+            elif command[i] < 0 and g.held is not None:
+                item = g.release()
+                if item.name == "target":
+                    self._events["released_target"][i] = True
+
+    def _after_control_step(self):
+        if self.gpu_sim_enabled:
+            for g in self._grasp:
+                g.follow_kinematically()
+        self._count_collisions()
+
+    def _count_collisions(self) -> None:
+        if self.gpu_sim_enabled:
+            # Net contact force on each link (the floor never touches the base: it ignores its bits).
+            limit = COLLISION_IMPULSE / self.sim_timestep
+            base = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+            arm = base.clone()
+            for lk in self._base_links:
+                base |= torch.linalg.norm(lk.get_net_contact_forces(), dim=-1) > limit
+            for lk in self._arm_links:
+                arm |= torch.linalg.norm(lk.get_net_contact_forces(), dim=-1) > limit
+        else:
+            # One pass over this physics step's contacts: robot link vs anything but itself,
+            # the floor and what it holds.
+            base_hit = arm_hit = False
+            held = {_entity_name(g.held.body._objs[0]) for g in self._grasp if g.held is not None}
+            for c in self.scene.px.get_contacts():
+                a, b = (body.entity.name for body in c.bodies)
+                if (a in self._robot_entities) == (b in self._robot_entities):
+                    continue
+                me, other = (a, b) if a in self._robot_entities else (b, a)
+                if other.endswith("_floor") or other in held:
+                    continue
+                if sum(np.linalg.norm(p.impulse) for p in c.points) < COLLISION_IMPULSE:
+                    continue
+                base_hit |= me in self._base_entities
+                arm_hit |= me in self._arm_entities
+            base = torch.tensor([base_hit], device=self.device)
+            arm = torch.tensor([arm_hit], device=self.device)
+        self._step_collisions = (base, arm)
+        self._counts["base_collisions"] += base.int()
+        self._counts["arm_collisions"] += arm.int()
+
+    # ------------------------------------------------------------------------------------------
+    # state, evaluation, observation
+
+    def _holding(self):
+        """(holding anything, holding the target, holding a handle) as (N,) bool tensors."""
+        dev = self.device
+        if self.grasp_mode == "magic":
+            held = [g.held for g in self._grasp]
+            anything = torch.tensor([h is not None for h in held], device=dev)
+            target = torch.tensor([h is not None and h.name == "target" for h in held], device=dev)
+            handle = torch.tensor([h is not None and h.kind == "handle" for h in held], device=dev)
+            return anything, target, handle
+        target = self.agent.is_grasping(self.target)
+        anything = target.clone()
+        for i in range(self.num_envs):
+            for name, actor in self._objects[i].items():
+                if name != "target":
+                    anything[i] |= bool(self.agent.is_grasping(actor)[0])
+        return anything, target, torch.zeros_like(target)
+
+    def container_fraction(self) -> torch.Tensor:
+        """Open fraction in [0, 1] of each env's container (0 where there is none)."""
+        out = torch.zeros(self.num_envs, dtype=torch.float32, device=self.device)
+        for i, c in enumerate(self._container):
+            if c is not None:
+                out[i] = c["art"].get_qpos()[0 if self.num_envs == 1 else i, c["index"]] / c["upper"]
+        return out
+
+    def _state(self) -> dict:
+        base = self.agent.base_link.pose
+        tcp = self.agent.tcp.pose.p
+        obj = self.target.pose.p
+        holding_any, holding_target, holding_handle = self._holding()
+        yaw = yaw_of(base.q)
+        to_obj = obj[:, :2] - base.p[:, :2]
+        to_goal = self.goal_pos[:, :2] - base.p[:, :2]
+        s = dict(base_pose=base, base_xy=base.p[:, :2], base_yaw=yaw, tcp=tcp, obj=obj,
+                 holding_any=holding_any, holding_target=holding_target, holding_handle=holding_handle,
+                 d_ee_obj=torch.linalg.norm(tcp - obj, dim=-1), d_obj_goal=torch.linalg.norm(obj - self.goal_pos, dim=-1),
+                 base_obj=torch.linalg.norm(to_obj, dim=-1), base_goal=torch.linalg.norm(to_goal, dim=-1),
+                 heading_obj=wrap_angle(torch.atan2(to_obj[:, 1], to_obj[:, 0]) - yaw),
+                 heading_goal=wrap_angle(torch.atan2(to_goal[:, 1], to_goal[:, 0]) - yaw),
+                 open_frac=self.container_fraction())
+        thresh = torch.tensor([OPEN_FRACTION[c["kind"]] if c else 1.0 for c in self._container], device=self.device)
+        s["container_open"] = self.is_hard & (s["open_frac"] >= thresh)
+        handles = torch.stack([c["handle"] if c else self.obj_start_pos[i] for i, c in enumerate(self._container)])
+        s["base_container"] = torch.linalg.norm(handles[:, :2] - s["base_xy"], dim=-1)
+        return s
+
+    def evaluate(self) -> dict:
+        s = self._state()
+        self._last_state = s
+        ev = self._events
+        f, c = self._flags, self._counts
+        at_goal = s["d_obj_goal"] <= SUCCESS_RADIUS
+        f["reached_object"] |= (s["base_obj"] <= STANDING_REACH)
+        f["opened"] |= s["container_open"]
+        f["picked"] |= s["holding_target"]
+        f["reached_goal"] |= s["holding_target"] & (s["base_goal"] <= STANDING_REACH)
+        if not self._events_counted:  # evaluate() may run more than once per step
+            c["drops"] += (ev["released_target"] & ~at_goal).int()
+            self._events_counted = True
+        success, fail = self._success_fail(s)
+        if self.TASK in ("main", "place"):
+            f["placed"] |= success
+        needs_open = self.is_hard & ~f["opened"]
+        near_container = s["base_container"] <= STANDING_REACH
+        relevance = stage_relevance(s["holding_target"], s["base_obj"] <= STANDING_REACH,
+                                    s["base_goal"] <= STANDING_REACH, needs_open, near_container)
+        if self.TASK != "main":
+            relevance = relevance * 0
+        info = dict(success=success, fail=fail, relevance=relevance,
+                    task_index=torch.full((self.num_envs,), self.task_index, dtype=torch.long, device=self.device),
+                    is_holding=s["holding_any"], open_fraction=s["open_frac"],
+                    dist_obj_goal=s["d_obj_goal"], dist_ee_obj=s["d_ee_obj"])
+        info.update({k: v.clone() for k, v in f.items()})
+        info.update({k: v.clone() for k, v in c.items()})
+        return info
+
+    def _success_fail(self, s: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Main task: the target rests within 15 cm of its goal, released. No failure state."""
+        success = (s["d_obj_goal"] <= SUCCESS_RADIUS) & ~s["holding_target"]
+        return success, torch.zeros_like(success)
+
+    def _flatten_raw_obs(self, obs):
+        return obs  # our observation is always the dict above, in every obs mode
+
+    def get_obs(self, info: dict | None = None, unflattened: bool = False):
+        if info is None:
+            info = self.get_info()
+        s = self._last_state
+        base = s["base_pose"]
+        ee = self.agent.tcp.pose
+        q = self.agent.robot.get_qpos()
+        task = torch.zeros((self.num_envs, len(TASK_NAMES)), dtype=torch.float32, device=self.device)
+        task[:, self.task_index] = 1.0
+        obs = dict(
+            joint=q[:, self._arm_qidx].float(),
+            ee_pos=to_frame(base, s["tcp"]).float(),
+            is_holding=s["holding_any"].float()[:, None],
+            obj_start=torch.cat([to_frame(base, self.obj_start_pos), to_frame(ee, self.obj_start_pos)], dim=-1).float(),
+            goal=torch.cat([to_frame(base, self.goal_pos), to_frame(ee, self.goal_pos)], dim=-1).float(),
+            task_id=task,
+        )
+        if self.obs_mode == "depth":
+            images = self._get_obs_sensor_data()
+            for key, cam in (("head_depth", "fetch_head"), ("arm_depth", "fetch_hand")):
+                d = images[cam]["depth"].float() / 1000.0  # ManiSkill depth is int16 millimetres
+                d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
+                obs[key] = d.permute(0, 3, 1, 2).contiguous()
+        return obs
+
+    # ------------------------------------------------------------------------------------------
+    # reward
+
+    def compute_dense_reward(self, obs, action, info):
+        s = self._last_state
+        terms = self._reward_terms(s, self._prev, info)
+        terms["collision"] = -0.01 * (self._step_collisions[0] | self._step_collisions[1]).float()
+        terms["slack"] = torch.full((self.num_envs,), -0.005, device=self.device)
+        self._prev = {k: v.clone() for k, v in s.items() if isinstance(v, torch.Tensor)}
+        reward = torch.stack(list(terms.values())).sum(0)
+        prior = reward - sum((terms[k] for k in self.PRIOR_EXCLUDED_TERMS if k in terms), torch.zeros_like(reward))
+        info["reward_terms"] = terms
+        info["prior_reward"] = prior
+        return reward
+
+    def compute_sparse_reward(self, obs, action, info):
+        reward = info["success"].float()
+        info["reward_terms"] = {"success": reward}
+        info["prior_reward"] = reward
+        return reward

@@ -1,0 +1,137 @@
+"""FetchHPD: ManiSkill's Fetch with the paper's 10-dim action and head/torso held still.
+
+Action (all in [-1, 1], in this order):
+
+| dims | part | meaning |
+|---|---|---|
+| 0–6 | arm | joint-position deltas of shoulder_pan … wrist_roll, ±`ARM_DELTA` rad per step at ±1 |
+| 7 | base | forward velocity, ±1 m/s at ±1 |
+| 8 | base | angular velocity (yaw rate), ±π rad/s at ±1 |
+| 9 | grasp | > 0 grasp, < 0 release, 0 no change (magic mode; see `envs/grasp.py`); physical mode: +1 closes the fingers, −1 opens them |
+
+Head pan/tilt and torso lift have no action: a zero-dimensional controller holds them at
+`HEAD_TORSO_HOLD` (torso fully up for reach, head tilted down so the head camera sees a table top
+in front of the robot). Cameras: `head_depth` on the head camera link, `arm_depth` on the gripper
+(configurable size, near/far in `CAMERA_NEAR`/`CAMERA_FAR`, depth in metres).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from mani_skill.agents.controllers import (
+    PDBaseForwardVelControllerConfig,
+    PDJointPosControllerConfig,
+    PDJointPosMimicControllerConfig,
+)
+from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
+from mani_skill.agents.registration import register_agent
+from mani_skill.agents.robots.fetch.fetch import Fetch
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.structs import Pose
+
+ROBOT_UID = "fetch_hpd"
+ARM_DELTA = 0.1  # rad per control step at |action| = 1
+BASE_LIMITS = ((-1.0, -math.pi), (1.0, math.pi))  # (forward m/s, yaw rad/s) lower, upper
+ACTION_DIM = 10
+GRASP_DIM = 9
+
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
+              "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
+# Fixed head/torso pose: torso fully lifted (reach), head looking down at a table in front.
+HEAD_TORSO_HOLD = {"head_pan_joint": 0.0, "head_tilt_joint": 0.62, "torso_lift_joint": 0.386}
+# Arm start poses. Rest: Fetch's standard tuck, the arm folded beside the torso inside the base
+# footprint and out of the head camera's view. Carry: a held object beside the robot at 0.85 m.
+ARM_REST = (1.32, 1.40, -0.2, 1.72, 0.0, 1.66, 0.0)
+ARM_CARRY = (1.4, -0.6, 0.0, 1.6, 0.0, 1.2, 0.0)
+GRIPPER_OPEN = 0.05  # finger joint position, metres
+
+CAMERA_FOV = math.pi / 2  # 90° (vertical and horizontal: square images)
+CAMERA_NEAR = 0.01  # metres
+CAMERA_FAR = 10.0  # metres; depth beyond it (or no geometry) reads as CAMERA_FAR
+
+
+class HoldJointsController(PDJointPosController):
+    """Zero-dimensional controller: stiff PD targets fixed at `config.hold`, no action."""
+
+    config: HoldJointsControllerConfig
+
+    def _initialize_action_space(self):
+        self.single_action_space = spaces.Box(np.zeros(0, np.float32), np.zeros(0, np.float32), dtype=np.float32)
+
+    def _targets(self):
+        hold = torch.tensor([self.config.hold[j.name] for j in self.joints], dtype=torch.float32, device=self.device)
+        return hold.expand(self.scene.num_envs, -1)
+
+    def reset(self):
+        super().reset()
+        self.set_drive_targets(self._targets())
+
+    def set_action(self, action):
+        self.set_drive_targets(self._targets())
+
+
+@dataclass
+class HoldJointsControllerConfig(PDJointPosControllerConfig):
+    hold: dict = field(default_factory=dict)
+    normalize_action: bool = False
+    controller_cls = HoldJointsController
+
+
+@register_agent()
+class FetchHPD(Fetch):
+    uid = ROBOT_UID
+    # Per-env subclasses set these (envs/base.py), so no class state is shared between envs.
+    camera_size: int = 128
+    with_cameras: bool = True
+
+    @property
+    def _sensor_configs(self):
+        if not self.with_cameras:
+            return []  # state mode: no cameras are built at all
+        size = self.camera_size
+        # Fetch's head camera looks along its link's +x; the arm camera sits behind the
+        # gripper looking forward past the fingers.
+        return [
+            CameraConfig(uid="fetch_head", pose=Pose.create_from_pq([0, 0, 0], [1, 0, 0, 0]), width=size, height=size,
+                         fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="head_camera_link"),
+            CameraConfig(uid="fetch_hand", pose=Pose.create_from_pq([-0.1, 0, 0.1], [1, 0, 0, 0]), width=size,
+                         height=size, fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="gripper_link"),
+        ]
+
+    @property
+    def _controller_configs(self):
+        arm = PDJointPosControllerConfig(list(ARM_JOINTS), -ARM_DELTA, ARM_DELTA, self.arm_stiffness, self.arm_damping,
+                                         self.arm_force_limit, use_delta=True)
+        base = PDBaseForwardVelControllerConfig(self.base_joint_names, lower=list(BASE_LIMITS[0]),
+                                                upper=list(BASE_LIMITS[1]), damping=1000, force_limit=500)
+        # Finger position target in [-0.01, 0.05]: -1 closes (with a little squeeze), +1 opens.
+        gripper = PDJointPosMimicControllerConfig(
+            self.gripper_joint_names, -0.01, GRIPPER_OPEN, self.gripper_stiffness, self.gripper_damping,
+            self.gripper_force_limit, mimic={"r_gripper_finger_joint": {"joint": "l_gripper_finger_joint"}})
+        body = HoldJointsControllerConfig(self.body_joint_names, None, None, 1e5, 1e4, 1e5, hold=dict(HEAD_TORSO_HOLD))
+        # Dict order is the flattened action order: arm (7), base (2), gripper (1), body (0).
+        return dict(pd_joint_delta_pos=dict(arm=arm, base=base, gripper=gripper, body=body))
+
+
+def rest_qpos(robot, base_xyyaw, arm=ARM_REST) -> torch.Tensor:
+    """Full qpos for base poses (N, 3): arm at `arm` ((7,) or (N, 7)), fingers open, head/torso held."""
+    names = [j.name for j in robot.get_active_joints()]
+    n = base_xyyaw.shape[0]
+    q = torch.zeros((n, len(names)), dtype=torch.float32, device=base_xyyaw.device)
+    for name, v in {**HEAD_TORSO_HOLD, "l_gripper_finger_joint": GRIPPER_OPEN, "r_gripper_finger_joint": GRIPPER_OPEN}.items():
+        q[:, names.index(name)] = v
+    arm = torch.as_tensor(arm, dtype=torch.float32, device=base_xyyaw.device).expand(n, len(ARM_JOINTS))
+    for k, name in enumerate(ARM_JOINTS):
+        q[:, names.index(name)] = arm[:, k]
+    q[:, names.index("root_x_axis_joint")] = base_xyyaw[:, 0]
+    q[:, names.index("root_y_axis_joint")] = base_xyyaw[:, 1]
+    q[:, names.index("root_z_rotation_joint")] = base_xyyaw[:, 2]
+    return q
+
+
+__all__ = ["FetchHPD", "ROBOT_UID", "ACTION_DIM", "GRASP_DIM", "rest_qpos"]
