@@ -1,0 +1,63 @@
+"""`TrainConfig`: the one configuration object of a training run (YAML + command line).
+
+The defaults are the no-argument run: a CPU-sized SSD run in `state` mode on the simulator's
+easy training episodes (main task ×2 and one env per sub-skill), with the paper's recurrent
+core (2-layer LSTM, 512 units) and AuxDistill's PPO values; only the run length is CPU-sized.
+Vision configs (`obs_mode: depth`) get the ResNet encoder automatically (`policy.encoder: auto`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..algos.ppo import PPOConfig
+from ..algos.sac import SACConfig
+from ..algos.spd import FinetuneConfig
+from ..algos.ssd import SSDConfig
+from ..algos.toy_envs import ToyEnvConfig
+from ..envs.config import EnvConfig
+from ..policy.config import PolicyConfig
+
+
+@dataclass
+class LogConfig:
+    run_dir: str = "runs/default"
+    tensorboard: bool = True
+    progress: bool = True  # tqdm bar with steps/s and recent success
+    checkpoint_every: int = 25  # updates between checkpoints (0: only the final one)
+    keep_all_checkpoints: bool = False  # also keep checkpoints/update_NNNNNN.pt, not just last.pt
+    success_window: int = 100  # episodes per task in "recent success"
+
+    def __post_init__(self) -> None:
+        if self.checkpoint_every < 0 or self.success_window < 1:
+            raise ValueError("log.checkpoint_every must be >= 0 and log.success_window >= 1")
+
+
+@dataclass
+class TrainConfig:
+    algo: str = "ppo"  # "ppo" (recurrent PPO + SSD / SPD-PPO) | "sac" (SAC, SPD residual form)
+    env_kind: str = "maniskill"  # "maniskill": hpd_rearrange.envs.make_vector_env | "toy": pure-torch toy envs
+    env: EnvConfig = field(default_factory=EnvConfig)
+    toy_env: ToyEnvConfig = field(default_factory=ToyEnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    ssd: SSDConfig = field(default_factory=SSDConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    total_steps: int = 60_000  # environment steps over all envs and ranks
+    seed: int = 0
+    device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda"
+    torch_threads: int = 0  # 0: torch's default (split between ranks under torchrun)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ("ppo", "sac"):
+            raise ValueError(f"algo: expected ppo or sac, got {self.algo!r}")
+        if self.env_kind not in ("maniskill", "toy"):
+            raise ValueError(f"env_kind: expected maniskill or toy, got {self.env_kind!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device: expected auto, cpu or cuda, got {self.device!r}")
+        if self.total_steps < 1:
+            raise ValueError(f"total_steps: must be >= 1, got {self.total_steps}")
+        if self.finetune.active and not self.finetune.prior:
+            raise ValueError(f"finetune.method {self.finetune.method!r} needs finetune.prior (a checkpoint path)")

@@ -1,0 +1,132 @@
+"""Training logs: tqdm progress, TensorBoard scalars, a JSON history and the success-curve PNG.
+
+Only rank 0 logs. "Recent success" of a task is the success rate over its last
+`log.success_window` finished episodes; it is what the progress bar, the history and the
+per-task success curves (success_curves.png) show.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from collections import deque
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..algos.rollout import EpisodeRecord
+from ..io_utils import atomic_write_bytes, atomic_write_text
+from .config import LogConfig
+
+
+class TrainLogger:
+    def __init__(self, cfg: LogConfig, task_names: tuple[str, ...], active_tasks: list[int], total_steps: int,
+                 enabled: bool = True):
+        self.cfg = cfg
+        self.task_names = task_names
+        self.active = active_tasks
+        self.enabled = enabled
+        self.run_dir = Path(cfg.run_dir)
+        self.total_steps = total_steps
+        self.success = {t: deque(maxlen=cfg.success_window) for t in active_tasks}
+        self.returns = {t: deque(maxlen=cfg.success_window) for t in active_tasks}
+        self.history: list[dict] = []
+        self.writer = None
+        self.bar = None
+
+    def start(self, step: int) -> None:
+        if not self.enabled:
+            return
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=step if step else None)
+        self.bar = tqdm(total=self.total_steps, initial=step, unit="step", dynamic_ncols=True,
+                        disable=not self.cfg.progress, desc="train")
+
+    # ------------------------------------------------------------------ state (for resume)
+    def state_dict(self) -> dict:
+        return {"success": {t: list(d) for t, d in self.success.items()},
+                "returns": {t: list(d) for t, d in self.returns.items()}, "history": self.history}
+
+    def load_state_dict(self, state: dict) -> None:
+        for t, values in state["success"].items():
+            self.success.setdefault(t, deque(maxlen=self.cfg.success_window)).extend(values)
+        for t, values in state["returns"].items():
+            self.returns.setdefault(t, deque(maxlen=self.cfg.success_window)).extend(values)
+        self.history = list(state["history"])
+
+    # ------------------------------------------------------------------ per update
+    def recent_success(self) -> dict[str, float | None]:
+        return {self.task_names[t]: (sum(d) / len(d) if d else None) for t, d in self.success.items()}
+
+    def log_update(self, step: int, update: int, episodes: list[EpisodeRecord], metrics: dict[str, float],
+                   steps_per_s: float) -> None:
+        by_task: dict[int, list[EpisodeRecord]] = {}
+        for ep in episodes:
+            by_task.setdefault(ep.task, []).append(ep)
+            self.success.setdefault(ep.task, deque(maxlen=self.cfg.success_window)).append(float(ep.success))
+            self.returns.setdefault(ep.task, deque(maxlen=self.cfg.success_window)).append(ep.ret)
+        recent = self.recent_success()
+        entry = {"step": step, "update": update, "steps_per_s": steps_per_s,
+                 "success": recent,
+                 "return": {self.task_names[t]: (sum(d) / len(d) if d else None) for t, d in self.returns.items()}}
+        self.history.append(entry)
+        if not self.enabled:
+            return
+        if self.writer is not None:
+            w = self.writer
+            for name, value in metrics.items():
+                w.add_scalar(name if "/" in name else f"train/{name}", value, step)
+            w.add_scalar("perf/steps_per_s", steps_per_s, step)
+            for t, eps in by_task.items():
+                name = self.task_names[t]
+                w.add_scalar(f"episode/{name}/return", sum(e.ret for e in eps) / len(eps), step)
+                w.add_scalar(f"episode/{name}/success", sum(e.success for e in eps) / len(eps), step)
+                w.add_scalar(f"episode/{name}/length", sum(e.length for e in eps) / len(eps), step)
+            for name, value in recent.items():
+                if value is not None:
+                    w.add_scalar(f"success_recent/{name}", value, step)
+        if self.bar is not None:
+            self.bar.update(step - self.bar.n)
+            post = {"sps": f"{steps_per_s:.0f}"}
+            post.update({name: f"{v:.2f}" for name, v in recent.items() if v is not None})
+            self.bar.set_postfix(post, refresh=False)
+
+    # ------------------------------------------------------------------ files
+    def write_artifacts(self) -> None:
+        if not self.enabled:
+            return
+        atomic_write_text(self.run_dir / "history.json", json.dumps(self.history, indent=1))
+        self.plot_success(self.run_dir / "success_curves.png")
+
+    def plot_success(self, path: Path) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for t in self.active:
+            name = self.task_names[t]
+            pts = [(h["step"], h["success"].get(name)) for h in self.history if h["success"].get(name) is not None]
+            if pts:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], label=name)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(f"success (last {self.cfg.success_window} episodes)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+        ax.set_title(f"per-task success — {self.run_dir.name}")
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        atomic_write_bytes(path, buf.getvalue())
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        if self.writer is not None:
+            self.writer.close()
