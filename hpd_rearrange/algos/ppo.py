@@ -198,7 +198,7 @@ class RecurrentPPO:
         if ft.method == "rl_kl":
             prior_kl = D.kl(out.mean, out.log_std, mb.prior_mean, mb.prior_log_std) * on_ft
             per_sample = per_sample + ft.kl_coef * prior_kl
-            stats["loss/prior_kl"] = float(prior_kl.sum() / on_ft.sum().clamp(min=1))
+            stats["loss/prior_kl"] = float(prior_kl.detach().sum() / on_ft.sum().clamp(min=1))
         if cfg.task_weighting == "task_mean":
             rl_loss = task_mean(per_sample, mb.task_ids, policy.num_tasks)
         else:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import json
 import math
 import random
@@ -73,6 +74,14 @@ def check_env(env) -> None:
 
 def checkpoint_dir(cfg: TrainConfig) -> Path:
     return Path(cfg.log.run_dir) / "checkpoints"
+
+
+def weight_digest(module: torch.nn.Module) -> str:
+    h = hashlib.sha256()
+    for name, tensor in module.state_dict().items():
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def reinit_value_head(policy: RecurrentActorCritic) -> None:
@@ -209,9 +218,12 @@ class PPOTrainer:
             self.logger.close()
             self.env.close()
         elapsed = time.perf_counter() - session_start
+        # Every rank's weight digest: under DD-PPO they must all be the same.
+        digests = dist_utils.all_gather_objects(weight_digest(self.policy), info)
         summary = {"steps": self.step, "updates": self.update, "steps_per_s": session_steps / max(1e-9, elapsed),
                    "success": self.logger.recent_success(), "checkpoint": str(ckpt_dir / "last.pt"),
-                   "run_dir": cfg.log.run_dir, "rank": info.rank}
+                   "run_dir": cfg.log.run_dir, "rank": info.rank, "world_size": info.world_size,
+                   "weight_digests": digests}
         if info.is_main:
             atomic_write_text(Path(cfg.log.run_dir) / "summary.json", json.dumps(summary, indent=1))
         dist_utils.shutdown(info)

@@ -1,0 +1,119 @@
+"""`python -m hpd_rearrange.train` on the toy envs: artifacts, exact resume, architecture
+checks, fine-tuning from a prior checkpoint, and the shipped configs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from hpd_rearrange.config import load_config
+from hpd_rearrange.train import TrainConfig, train
+from hpd_rearrange.train.__main__ import main, resolve_config
+from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+TINY = ["env_kind=toy", "policy.hidden_size=16", "policy.num_layers=1", "policy.state_mlp=[16]",
+        "ppo.rollout_steps=8", "env.tasks={main: 2, pick: 1, open: 1}", "log.progress=false",
+        "log.tensorboard=false"]
+
+
+def tiny(run_dir, *extra) -> TrainConfig:
+    return load_config(TrainConfig, None, [*TINY, f"log.run_dir={run_dir}", *extra])
+
+
+def test_cli_run_writes_checkpoint_logs_and_success_curves(tmp_path, capsys):
+    run = tmp_path / "run"
+    rc = main([*TINY, "log.tensorboard=true", f"log.run_dir={run}", "total_steps=96"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((run / "summary.json").read_text())
+    assert json.loads(printed[printed.index("{"):])["steps"] == summary["steps"]
+    assert summary["steps"] == 96 and summary["updates"] == 3  # 8 steps × 4 envs per update
+    assert set(summary["success"]) == {"main", "pick", "open"}
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    assert (run / "success_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    history = json.loads((run / "history.json").read_text())
+    assert [h["step"] for h in history] == [32, 64, 96]
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert {"model", "learner", "rank_states", "config", "architecture", "step"} <= set(ckpt)
+    assert ckpt["step"] == 96 and ckpt["config"]["log"]["run_dir"] == str(run)
+    assert {"optimizer", "scheduler", "generator"} <= set(ckpt["learner"])
+    assert {"torch", "numpy", "python"} <= set(ckpt["rank_states"][0]["rng"])
+
+
+def test_resume_reproduces_the_next_update(tmp_path):
+    a = tmp_path / "a"
+    train(tiny(a, "total_steps=96", "log.checkpoint_every=1", "log.keep_all_checkpoints=true"))
+    b = tmp_path / "b"
+    rc = main(["--resume", str(a / "checkpoints" / "update_000002.pt"), f"log.run_dir={b}"])
+    assert rc == 0
+    full = load_checkpoint(a / "checkpoints" / "update_000003.pt")
+    resumed = load_checkpoint(b / "checkpoints" / "last.pt")
+    assert resumed["update"] == 3 and resumed["step"] == full["step"]
+    for name, tensor in full["model"].items():
+        assert torch.equal(tensor, resumed["model"][name]), name
+    for pid, state in full["learner"]["optimizer"]["state"].items():
+        assert torch.equal(state["exp_avg"], resumed["learner"]["optimizer"]["state"][pid]["exp_avg"])
+    assert [h["success"] for h in full["logger"]["history"]] == [h["success"] for h in resumed["logger"]["history"]]
+    # ... and the update after the checkpoint really changed the weights.
+    before = load_checkpoint(a / "checkpoints" / "update_000002.pt")["model"]
+    assert any(not torch.equal(before[k], full["model"][k]) for k in before)
+
+
+def test_loading_a_checkpoint_of_another_architecture_is_a_clear_error(tmp_path):
+    a = tmp_path / "a"
+    train(tiny(a, "total_steps=32"))
+    ckpt = a / "checkpoints" / "last.pt"
+    with pytest.raises(CheckpointError, match=r"last\.pt: checkpoint of another architecture.*policy\.hidden_size: "
+                                              r"checkpoint has 16, this run has 32"):
+        train(load_config(TrainConfig, None, ["policy.hidden_size=32"], base=load_checkpoint(ckpt)["config"]),
+              resume=str(ckpt))
+    with pytest.raises(CheckpointError, match="policy.num_layers"):
+        train(tiny(tmp_path / "b", "policy.num_layers=2", "finetune.method=spd", f"finetune.prior={ckpt}"))
+    with pytest.raises(CheckpointError, match="checkpoint not found"):
+        train(tiny(tmp_path / "c", "finetune.method=rl", f"finetune.prior={tmp_path / 'missing.pt'}"))
+    assert main(["--resume", str(tmp_path / "missing.pt")]) == 2
+
+
+@pytest.mark.parametrize("method", ["spd", "rl", "rl_kl"])
+def test_finetuning_starts_from_the_prior(tmp_path, method):
+    prior = tmp_path / "prior"
+    train(tiny(prior, "total_steps=32"))
+    prior_model = load_checkpoint(prior / "checkpoints" / "last.pt")["model"]
+    run = tmp_path / method
+    # lr 0: the weights after one update are those the run started from.
+    summary = train(tiny(run, "total_steps=32", "env.difficulty=hard", f"finetune.method={method}",
+                         f"finetune.prior={prior / 'checkpoints' / 'last.pt'}", "ppo.lr=0.0"))
+    assert summary["steps"] == 32
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    for name, tensor in prior_model.items():
+        same = torch.equal(tensor, ckpt["model"][name])
+        assert same != (method == "spd" and name.startswith("value_head.")), name  # SPD's value function is new
+        assert torch.equal(tensor, ckpt["prior_model"][name])
+
+
+def test_shipped_configs_load_and_never_train_on_evaluation_splits():
+    names = sorted(p.stem for p in CONFIGS.glob("*.yaml"))
+    for required in ("ssd_easy", "spd_easy_to_hard", "ppo_end_to_end", "rl_finetune", "rl_kl_finetune", "paper_scale"):
+        assert required in names
+    for name in names:
+        cfg = load_config(TrainConfig, resolve_config(name))
+        assert cfg.env.episodes == "train", name
+    cfg = {n: load_config(TrainConfig, resolve_config(n)) for n in names}
+    assert cfg["ssd_easy"].env.difficulty == "easy" and cfg["ssd_easy"].ssd.enabled
+    assert cfg["ssd_easy"].env.obs_mode == "depth" and cfg["ssd_easy"].policy.hidden_size == 512
+    assert cfg["spd_easy_to_hard"].env.difficulty == "hard" and cfg["spd_easy_to_hard"].finetune.method == "spd"
+    assert cfg["spd_easy_to_hard"].finetune.prior.startswith(cfg["ssd_easy"].log.run_dir)
+    assert set(cfg["ppo_end_to_end"].env.tasks) == {"main"} and not cfg["ppo_end_to_end"].ssd.enabled
+    assert cfg["rl_finetune"].finetune.method == "rl" and cfg["rl_kl_finetune"].finetune.method == "rl_kl"
+    paper = cfg["paper_scale"]
+    assert paper.policy.resnet == "resnet50" and paper.total_steps == 475_000_000
+    assert (paper.ppo.lr, paper.ppo.lr_final, paper.ppo.lr_schedule) == (3e-4, 0.0, "linear")
+    assert (paper.policy.hidden_size, paper.policy.num_layers) == (512, 2)
+    # The no-argument run: SSD in state mode, a few minutes on a CPU.
+    default = TrainConfig()
+    assert default.ssd.enabled and default.env.obs_mode == "state" and default.env_kind == "maniskill"
