@@ -30,6 +30,7 @@ Simulation: 100 Hz physics, 20 Hz control (ManiSkill defaults). The time limit i
 from __future__ import annotations
 
 import functools
+import gc
 import math
 import os
 from pathlib import Path
@@ -67,8 +68,14 @@ COLLISION_IMPULSE = 1e-3  # N·s per physics step; smaller contacts are resting 
 
 @functools.lru_cache(maxsize=8)
 def _cached_dataset(path: str, mtime: float):
-    """Episode files are loaded once per process (the train split has 11,791 episodes)."""
-    return load_episodes(path)
+    """Episode files are loaded once per process (the train split has 11,791 episodes).
+
+    The loaded objects are moved to the garbage collector's permanent generation: ManiSkill runs
+    `gc.collect()` on every scene rebuild, and walking 11,791 episodes made that 0.2 s per reset.
+    """
+    ds = load_episodes(path)
+    gc.freeze()
+    return ds
 
 
 def resolve_episodes(episodes: str) -> Path:

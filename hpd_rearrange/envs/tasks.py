@@ -36,8 +36,8 @@ the starts. Target: the goal if holding, else the object's start. Success: the b
 | success | +10 | success |
 | collision, slack | −0.01, −0.005 | as above |
 
-**pick** `HPDPick-v0` — start: base on a free cell within 0.85 m of the target facing it (±0.25
-rad), arm at rest; in hard episodes the container is already fully open. Success: holding the
+**pick** `HPDPick-v0` — start: base on a free cell within 0.95 m of the target facing it (±0.25
+rad; 1.2 or 1.5 m if an opened drawer or door leaves no closer cell), arm at rest; in hard episodes the container is already fully open. Success: holding the
 target lifted ≥ 5 cm above its start height. Budget 300.
 
 | term | value | when |
@@ -50,7 +50,7 @@ target lifted ≥ 5 cm above its start height. Budget 300.
 | success | +10 | success |
 | collision, slack | −0.01, −0.005 | as above |
 
-**place** `HPDPlace-v0` — start: base on a free cell within 0.85 m of the goal facing it, the
+**place** `HPDPlace-v0` — start: base on a free cell within 0.95 m of the goal facing it, the
 target held in the gripper. Success: the target within 15 cm of the goal, released. Failure (ends
 the episode): released farther away. Budget 300.
 
@@ -62,7 +62,7 @@ the episode): released farther away. Budget 300.
 | success | +10 | success |
 | collision, slack | −0.01, −0.005 | as above |
 
-**open** `HPDOpen-v0` — start: base on a free cell within 0.85 m of a closed drawer's or the
+**open** `HPDOpen-v0` — start: base on a free cell within 0.95 m of a closed drawer's or the
 fridge door's handle, facing it; the container is the episode's in hard episodes, otherwise a
 drawer or fridge of the same scene. Success: the joint past 0.9 (drawer) / 0.75 (fridge door) of
 its range (ManiSkill-HAB's thresholds). Budget 300.
@@ -91,7 +91,9 @@ from .robot import ARM_CARRY, ARM_REST
 
 MAX_DELTA = 0.2  # clip per-step distance changes (an attach can jump the object)
 LIFT_TARGET = 0.05
-START_REACH = 0.85  # start states put the base this close (at most) to what it works on
+# Start states put the base within this distance of what it works on; if no free cell is that
+# close (e.g. an opened drawer takes the spot), the next, larger distance is tried.
+START_REACHES = (STANDING_REACH, 1.2, 1.5)
 CARRY_OFFSET = sapien.Pose([0.06, 0.0, 0.0])  # a held object's pose in the gripper frame at start
 
 
@@ -133,16 +135,21 @@ class _SubSkill(RearrangeEnv):
     def _rng(self, i: int):
         return self._batched_episode_rng[i]
 
-    def _stand_near(self, i: int, point, extra_obstacles=(), reach: float = START_REACH) -> tuple[float, float, float]:
-        """A free base pose within `reach` of `point`, facing it (±0.25 rad), in the robot start's component."""
+    def _stand_near(self, i: int, point, extra_obstacles=()) -> tuple[float, float, float]:
+        """A free base pose near `point` facing it (±0.25 rad), in the robot start's free-space component."""
         spec = self.spec[i]
         grid = self.grid(spec) if not extra_obstacles else _grid_with(spec, extra_obstacles)
-        cells = standing_cells(grid, point, reach=reach)
         x0, y0, _ = self.ep[i].robot_start
-        main = self.grid(spec).component(x0, y0)
-        cells = np.array([c for c in cells if self.grid(spec).labels[c[0], c[1]] == main]) if len(cells) else cells
-        if len(cells) == 0:
-            raise RuntimeError(f"episode {self.ep[i].episode_id}: no free standing cell within {reach} m of {point}")
+        main = self.grid(spec).labels
+        label = self.grid(spec).component(x0, y0)
+        for reach in START_REACHES:
+            cells = standing_cells(grid, point, reach=reach)
+            cells = cells[main[cells[:, 0], cells[:, 1]] == label] if len(cells) else cells
+            if len(cells):
+                break
+        else:
+            raise RuntimeError(f"episode {self.ep[i].episode_id}: no free standing cell within "
+                               f"{START_REACHES[-1]} m of {point}")
         rng = self._rng(i)
         x, y = cell_centers(grid, cells[[rng.randint(len(cells))]])[0]
         yaw = math.atan2(point[1] - y, point[0] - x) + rng.uniform(-0.25, 0.25)

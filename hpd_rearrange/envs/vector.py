@@ -1,0 +1,246 @@
+"""MultiTaskVecEnv: main-task and sub-skill instances side by side, stepped together.
+
+The mix is `EnvConfig.tasks` (instances per task); slots are ordered by task id (main first), and
+`task_index[k]` is slot k's task id. Returns batched torch tensors (see `make_vector_env`).
+
+CPU: the instances are split into `workers` contiguous groups, each stepped in its own process
+(multiprocessing `spawn` context: `fork` deadlocks SAPIEN's render workers); `workers=0` steps
+them all in this process. Episodes auto-reset on the same step: for a finished slot `obs` is the
+first observation of its next episode and `info["final_obs"]` holds the last one of the finished
+episode; `info` values other than `final_obs` are those of the step that ended it.
+
+GPU (`sim_backend="gpu"`): not implemented by this class yet. The task classes build one
+sub-scene per environment (`set_scene_idxs`) and keep their state batch-first, which is what
+ManiSkill's batched GPU simulation needs, but no GPU run has been made; see the README.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+
+import numpy as np
+import torch
+
+from .config import SUBSKILLS, TASK_NAMES, EnvConfig
+
+SCALAR_INFO = ("success", "fail", "reached_object", "opened", "picked", "reached_goal", "placed", "drops",
+               "base_collisions", "arm_collisions", "is_holding", "prior_reward")
+
+
+def expand_tasks(cfg: EnvConfig) -> list[str]:
+    """The task of every slot, in task-id order."""
+    unknown = set(cfg.tasks) - set(TASK_NAMES)
+    if unknown:
+        raise ValueError(f"env.tasks has unknown task(s) {sorted(unknown)}; tasks are {TASK_NAMES}")
+    slots = [t for t in TASK_NAMES for _ in range(int(cfg.tasks.get(t, 0)))]
+    if not slots:
+        raise ValueError("env.tasks asks for no environment instances")
+    return slots
+
+
+def _env_kwargs(cfg: EnvConfig) -> dict:
+    return dict(episodes=cfg.episodes, difficulty=cfg.difficulty, obs_mode=cfg.obs_mode, grasp_mode=cfg.grasp_mode,
+                camera_size=cfg.camera_size, horizon=cfg.max_episode_steps)
+
+
+class EnvGroup:
+    """Task instances stepped one after the other in one process, with same-step auto-reset."""
+
+    def __init__(self, tasks: list[str], kwargs: dict):
+        from .gym_env import make_env
+
+        self.tasks = tasks
+        self.envs = [make_env(t, **kwargs) for t in tasks]
+        self._returns = np.zeros(len(tasks))
+        self._lengths = np.zeros(len(tasks), dtype=np.int64)
+
+    def reset(self, seeds):
+        obs, infos = zip(*(env.reset(seed=s) for env, s in zip(self.envs, seeds, strict=True)), strict=True)
+        self._returns[:] = 0
+        self._lengths[:] = 0
+        return _stack(obs), _pack_info(infos)
+
+    def step(self, actions: np.ndarray):
+        out_obs, final_obs, rewards, terms, truncs, infos = [], [], [], [], [], []
+        ep_ret = np.zeros(len(self.envs))
+        ep_len = np.zeros(len(self.envs), dtype=np.int64)
+        ep_success = np.zeros(len(self.envs), dtype=bool)
+        for k, env in enumerate(self.envs):
+            obs, r, term, trunc, info = env.step(actions[k])
+            self._returns[k] += r
+            self._lengths[k] += 1
+            final_obs.append(obs)
+            if term or trunc:
+                ep_ret[k], ep_len[k], ep_success[k] = self._returns[k], self._lengths[k], bool(info["success"])
+                self._returns[k], self._lengths[k] = 0.0, 0
+                obs, _ = env.reset()
+            out_obs.append(obs)
+            rewards.append(r)
+            terms.append(term)
+            truncs.append(trunc)
+            infos.append(info)
+        info = _pack_info(infos)
+        info.update(final_obs=_stack(final_obs), episode_return=ep_ret, episode_length=ep_len, episode_success=ep_success)
+        return _stack(out_obs), np.array(rewards, np.float32), np.array(terms), np.array(truncs), info
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+
+
+def _stack(obs_list) -> dict:
+    return {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+
+
+def _pack_info(infos) -> dict:
+    out = {k: np.array([float(i.get(k, 0.0)) for i in infos], np.float32) for k in SCALAR_INFO}
+    out["relevance"] = np.stack([np.asarray(i["relevance"], np.float32).reshape(len(SUBSKILLS)) for i in infos])
+    return out
+
+
+def _worker(conn, tasks, kwargs):
+    # One lavapipe thread per worker: the workers themselves are the parallelism.
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    try:
+        group = EnvGroup(tasks, kwargs)
+        conn.send(("ready", None))
+    except Exception:  # noqa: BLE001 - report any start-up failure to the parent
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        cmd, arg = conn.recv()
+        try:
+            if cmd == "reset":
+                conn.send(("ok", group.reset(arg)))
+            elif cmd == "step":
+                conn.send(("ok", group.step(arg)))
+            elif cmd == "close":
+                group.close()
+                conn.send(("ok", None))
+                return
+        except Exception:  # noqa: BLE001
+            conn.send(("error", traceback.format_exc()))
+
+
+class _Remote:
+    def __init__(self, ctx, tasks, kwargs):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker, args=(child, tasks, kwargs), daemon=True)
+        self.proc.start()
+        self.n = len(tasks)
+
+    def call(self, cmd, arg=None):
+        self.conn.send((cmd, arg))
+        return self
+
+    def result(self):
+        status, value = self.conn.recv()
+        if status == "error":
+            raise RuntimeError(f"environment worker failed:\n{value}")
+        return value
+
+
+class MultiTaskVecEnv:
+    def __init__(self, cfg: EnvConfig):
+        if cfg.sim_backend != "cpu":
+            raise ValueError(
+                f"env.sim_backend={cfg.sim_backend!r}: the multi-task vector env runs the CPU backend only so far; "
+                "GPU batched simulation is not wired up (see hpd_rearrange/envs/vector.py)")
+        self.cfg = cfg
+        self.slots = expand_tasks(cfg)
+        self.task_names = TASK_NAMES
+        self.num_envs = len(self.slots)
+        self.task_index = torch.tensor([TASK_NAMES.index(t) for t in self.slots], dtype=torch.long)
+        kwargs = _env_kwargs(cfg)
+        from .gym_env import ACTION_SPACE, observation_space
+
+        self.single_observation_space = observation_space(cfg.obs_mode, cfg.camera_size)
+        self.single_action_space = ACTION_SPACE
+        if cfg.workers <= 0:
+            self._local = EnvGroup(self.slots, kwargs)
+            self._remotes = []
+        else:
+            self._local = None
+            ctx = mp.get_context("spawn")
+            chunks = np.array_split(np.arange(self.num_envs), min(cfg.workers, self.num_envs))
+            self._remotes = [_Remote(ctx, [self.slots[k] for k in c], kwargs) for c in chunks]
+            for r in self._remotes:
+                if r.result() != None:  # noqa: E711 - the "ready" message carries None
+                    raise RuntimeError("environment worker sent an unexpected start-up message")
+
+    def _run(self, cmd, args_per_group):
+        if self._local is not None:
+            return [getattr(self._local, cmd)(args_per_group[0])]
+        for r, a in zip(self._remotes, args_per_group, strict=True):
+            r.call(cmd, a)
+        return [r.result() for r in self._remotes]
+
+    def _split(self, x):
+        if self._local is not None:
+            return [x]
+        out, start = [], 0
+        for r in self._remotes:
+            out.append(x[start:start + r.n])
+            start += r.n
+        return out
+
+    def reset(self, seed: int | None = None) -> dict:
+        seeds = [None if seed is None else seed + k for k in range(self.num_envs)]
+        results = self._run("reset", self._split(seeds))
+        obs = _cat([r[0] for r in results])
+        return _torch(obs)
+
+    def step(self, action):
+        action = torch.as_tensor(action, dtype=torch.float32).detach().cpu().numpy()
+        if action.shape != (self.num_envs, self.single_action_space.shape[0]):
+            raise ValueError(f"action must have shape ({self.num_envs}, {self.single_action_space.shape[0]}), "
+                             f"got {action.shape}")
+        results = self._run("step", self._split(action))
+        obs = _cat([r[0] for r in results])
+        reward = np.concatenate([r[1] for r in results])
+        term = np.concatenate([r[2] for r in results])
+        trunc = np.concatenate([r[3] for r in results])
+        info = {k: (_cat([r[4][k] for r in results]) if isinstance(results[0][4][k], dict)
+                    else np.concatenate([r[4][k] for r in results])) for k in results[0][4]}
+        info = {k: _torch(v) for k, v in info.items()}
+        info["task_index"] = self.task_index.clone()
+        # The stage oracle only speaks for main-task slots.
+        info["relevance"] = info["relevance"] * (self.task_index == 0).float()[:, None]
+        for k in ("success", "fail", "episode_success"):
+            info[k] = info[k].bool()
+        return _torch(obs), torch.from_numpy(reward), torch.from_numpy(term), torch.from_numpy(trunc), info
+
+    def close(self):
+        if self._local is not None:
+            self._local.close()
+            self._local = None
+        for r in self._remotes:
+            try:
+                r.call("close").result()
+            except (EOFError, BrokenPipeError, RuntimeError):
+                pass
+            r.proc.join(timeout=10)
+        self._remotes = []
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+
+def _cat(dicts) -> dict:
+    return {k: np.concatenate([d[k] for d in dicts]) for k in dicts[0]}
+
+
+def _torch(x):
+    if isinstance(x, dict):
+        return {k: _torch(v) for k, v in x.items()}
+    return torch.from_numpy(np.asarray(x))
+
+
+def make_vector_env(cfg: EnvConfig) -> MultiTaskVecEnv:
+    return MultiTaskVecEnv(cfg)

@@ -1,0 +1,1 @@
+"""Scripted experts with privileged state (arm inverse kinematics, base path following)."""

@@ -1,0 +1,70 @@
+"""Position inverse kinematics for Fetch's arm, with pytorch_kinematics (shipped with ManiSkill).
+
+The chain runs from `base_link` to `gripper_link` (the env's gripper reference point). The torso
+is held at its fixed working height; the seven arm joints are solved by damped least squares on
+the positional Jacobian, batched over environments, clamped to the URDF joint limits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import torch
+
+from ..envs.robot import ARM_DELTA, ARM_JOINTS, HEAD_TORSO_HOLD
+
+
+def _fetch_urdf() -> bytes:
+    from mani_skill import PACKAGE_ASSET_DIR
+
+    with open(f"{PACKAGE_ASSET_DIR}/robots/fetch/fetch.urdf", "rb") as f:
+        return f.read()
+
+
+class ArmIK:
+    def __init__(self, damping: float = 0.05):
+        import pytorch_kinematics as pk
+
+        # pytorch_kinematics prints warnings about URDF tags it does not know; they are harmless.
+        with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+            self.chain = pk.build_serial_chain_from_urdf(_fetch_urdf(), end_link_name="gripper_link",
+                                                         root_link_name="base_link")
+        names = self.chain.get_joint_parameter_names()
+        self._arm_cols = [names.index(j) for j in ARM_JOINTS]
+        self._fixed = torch.zeros(len(names))
+        self._fixed[names.index("torso_lift_joint")] = HEAD_TORSO_HOLD["torso_lift_joint"]
+        lim = torch.as_tensor(self.chain.get_joint_limits(), dtype=torch.float32)  # (2, dof)
+        self.lower = lim[0, self._arm_cols]
+        self.upper = lim[1, self._arm_cols]
+        self.damping = damping
+
+    def _full(self, q_arm: torch.Tensor) -> torch.Tensor:
+        q = self._fixed.expand(q_arm.shape[0], -1).clone()
+        q[:, self._arm_cols] = q_arm
+        return q
+
+    def forward(self, q_arm: torch.Tensor) -> torch.Tensor:
+        """Gripper position in the base frame, (N, 3)."""
+        return self.chain.forward_kinematics(self._full(q_arm)).get_matrix()[:, :3, 3]
+
+    def solve(self, target: torch.Tensor, q_arm: torch.Tensor, iters: int = 60, tol: float = 0.005):
+        """Arm joints reaching `target` (base frame, (N, 3)) from `q_arm`; returns (q, residual)."""
+        q = q_arm.clone().float()
+        lam2 = self.damping ** 2
+        for _ in range(iters):
+            full = self._full(q)
+            err = target - self.chain.forward_kinematics(full).get_matrix()[:, :3, 3]
+            if float(err.norm(dim=-1).max()) < tol:
+                break
+            jac = self.chain.jacobian(full)[:, :3, self._arm_cols]  # (N, 3, 7)
+            jjt = jac @ jac.transpose(1, 2) + lam2 * torch.eye(3)
+            dq = (jac.transpose(1, 2) @ torch.linalg.solve(jjt, err[..., None]))[..., 0]
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3), self.lower, self.upper)
+        err = target - self.forward(q)
+        return q, err.norm(dim=-1)
+
+
+def joint_step_action(q_now: torch.Tensor, q_goal: torch.Tensor) -> torch.Tensor:
+    """The env's arm action (7 values in [-1, 1]) moving toward q_goal by at most ARM_DELTA per joint."""
+    return ((q_goal - q_now) / ARM_DELTA).clamp(-1.0, 1.0)
