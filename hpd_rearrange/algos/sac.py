@@ -209,16 +209,16 @@ class SAC:
         prior_lp = (self.prior.log_prob_pre_squash(obs, u) if self.prior is not None and self.finetune.method == "spd"
                     else torch.zeros_like(q))
         loss = spd_policy_loss(q, logp, prior_lp, self.omega_prime, self.alpha_hat)
-        stats = {"sac/log_prob": float(logp.mean()), "sac/q": float(q.mean())}
+        stats = {"sac/log_prob": float(logp.detach().mean()), "sac/q": float(q.detach().mean())}
         if self.finetune.method == "rl_kl":
             mean, log_std = self.actor.dist(obs)
             with torch.no_grad():
                 p_mean, p_log_std = self.prior.dist(obs)
             kl = D.kl(mean, log_std, p_mean, p_log_std).mean()
             loss = loss + self.finetune.kl_coef * kl
-            stats["loss/prior_kl"] = float(kl)
+            stats["loss/prior_kl"] = float(kl.detach())
         if self.finetune.method == "spd":
-            stats["spd/prior_log_prob"] = float(prior_lp.mean())
+            stats["spd/prior_log_prob"] = float(prior_lp.detach().mean())
         return loss, stats, logp
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -247,7 +247,8 @@ class SAC:
             for p, tp in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
                 tp.lerp_(p, self.cfg.tau)
         self.updates += 1
-        stats.update({"loss/critic": float(critic_loss), "loss/actor": float(actor_loss), "sac/alpha": self.alpha_hat,
+        stats.update({"loss/critic": float(critic_loss.detach()), "loss/actor": float(actor_loss.detach()),
+                      "sac/alpha": self.alpha_hat,
                       "sac/target": float(target.mean())})
         for name, v in stats.items():
             if not math.isfinite(v):

@@ -117,7 +117,8 @@ class TrainLogger:
         ax.set_ylabel(f"success (last {self.cfg.success_window} episodes)")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(loc="best")
+        if ax.lines:
+            ax.legend(loc="best")
         ax.set_title(f"per-task success — {self.run_dir.name}")
         fig.tight_layout()
         buf = io.BytesIO()
