@@ -1,0 +1,80 @@
+"""`python -m hpd_rearrange.envs {record,speed}`.
+
+  record --task {main,navigate,pick,place,open,all} [--episodes SPLIT|PATH] [--policy random|idle]
+         [--num N] [--steps T] [--seed S] --out DIR
+      Write N rollout videos per task (head depth | arm depth | third-person view).
+  speed [--steps T] [--obs-mode state|depth] [--task TASK]
+      Env steps per second of one task instance in this process (random actions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import TASK_NAMES
+
+
+def _cmd_record(args) -> int:
+    from .record import record
+
+    tasks = TASK_NAMES if args.task == "all" else (args.task,)
+    for task in tasks:
+        for res in record(task, args.episodes, Path(args.out), args.policy, args.num, args.seed, args.steps):
+            print(json.dumps(res))
+    return 0
+
+
+def _cmd_speed(args) -> int:
+    from .gym_env import make_env
+
+    env = make_env(args.task, episodes=args.episodes, obs_mode=args.obs_mode)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    steps, resets = 0, 0
+    t0 = time.perf_counter()
+    while steps < args.steps:
+        a = rng.uniform(-1, 1, 10).astype(np.float32)
+        a[9] = 1.0  # keep holding: random releases would end sub-skill episodes every few steps
+        _, _, term, trunc, _ = env.step(a)
+        steps += 1
+        if term or trunc:
+            env.reset()
+            resets += 1
+    dt = time.perf_counter() - t0
+    print(json.dumps({"task": args.task, "obs_mode": args.obs_mode, "steps": steps, "resets": resets,
+                      "seconds": round(dt, 2), "steps_per_s": round(steps / dt, 1)}))
+    env.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hpd_rearrange.envs", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record", help="write rollout videos")
+    r.add_argument("--task", choices=(*TASK_NAMES, "all"), default="all")
+    r.add_argument("--episodes", default="easy")
+    r.add_argument("--policy", choices=("random", "idle"), default="random")
+    r.add_argument("--num", type=int, default=1)
+    r.add_argument("--steps", type=int, default=None, help="cap on steps per video (default: the task budget)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", required=True)
+    r.set_defaults(func=_cmd_record)
+    s = sub.add_parser("speed", help="steps per second of one env")
+    s.add_argument("--task", choices=TASK_NAMES, default="main")
+    s.add_argument("--episodes", default="easy")
+    s.add_argument("--obs-mode", choices=("state", "depth"), default="state")
+    s.add_argument("--steps", type=int, default=500)
+    s.set_defaults(func=_cmd_speed)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
