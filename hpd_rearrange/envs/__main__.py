@@ -5,6 +5,8 @@
       Write N rollout videos per task (head depth | arm depth | third-person view).
   speed [--steps T] [--obs-mode state|depth] [--task TASK]
       Env steps per second of one task instance in this process (random actions).
+  speed-vec [--workers K] [--steps T] [--obs-mode state|depth]
+      Env steps per second of the multi-task vector env (default task mix, K worker processes).
 """
 
 from __future__ import annotations
@@ -53,6 +55,30 @@ def _cmd_speed(args) -> int:
     return 0
 
 
+def _cmd_speed_vec(args) -> int:
+    import torch
+
+    from .config import EnvConfig
+    from .vector import make_vector_env
+
+    cfg = EnvConfig(episodes=args.episodes, difficulty=None, obs_mode=args.obs_mode, workers=args.workers)
+    venv = make_vector_env(cfg)
+    venv.reset(seed=0)
+    g = torch.Generator().manual_seed(0)
+    venv.step(torch.zeros(venv.num_envs, 10))  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        a = torch.rand(venv.num_envs, 10, generator=g) * 2 - 1
+        a[:, 9] = 1.0  # keep holding, as in `speed`
+        venv.step(a)
+    dt = time.perf_counter() - t0
+    print(json.dumps({"vector": True, "workers": args.workers, "num_envs": venv.num_envs, "obs_mode": args.obs_mode,
+                      "env_steps": args.steps * venv.num_envs, "seconds": round(dt, 2),
+                      "env_steps_per_s": round(args.steps * venv.num_envs / dt, 1)}))
+    venv.close()
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hpd_rearrange.envs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -72,6 +98,12 @@ def main(argv=None) -> int:
     s.add_argument("--obs-mode", choices=("state", "depth"), default="state")
     s.add_argument("--steps", type=int, default=500)
     s.set_defaults(func=_cmd_speed)
+    v = sub.add_parser("speed-vec", help="env steps per second of the multi-task vector env (default mix)")
+    v.add_argument("--workers", type=int, default=2)
+    v.add_argument("--episodes", default="train")
+    v.add_argument("--obs-mode", choices=("state", "depth"), default="state")
+    v.add_argument("--steps", type=int, default=200, help="vector steps")
+    v.set_defaults(func=_cmd_speed_vec)
     args = parser.parse_args(argv)
     return args.func(args)
 
