@@ -7,9 +7,15 @@ import torch
 from torch import nn
 
 from hpd_rearrange.policy import PolicyConfig, RecurrentActorCritic
-from tests.toy_envs import obs_space, random_obs, small_policy
+from tests.toy_envs import obs_space, one_thread, random_obs, small_policy
 
 TASKS = torch.tensor([0, 0, 1, 2, 3, 4])
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def test_state_policy_shapes_and_no_image_encoder():

@@ -10,7 +10,13 @@ from hpd_rearrange.algos import PPOConfig, RecurrentPPO, RolloutCollector, Rollo
 from hpd_rearrange.algos.ppo import linear_schedule, task_mean
 from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
 from hpd_rearrange.envs.config import EnvConfig
-from tests.toy_envs import obs_space, small_policy
+from tests.toy_envs import obs_space, one_thread, small_policy
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def make_storage(num_steps, tasks, hidden=(2, 16)):
@@ -150,3 +156,20 @@ def test_recurrent_ppo_learns_the_memory_task():
         history.append(sum(e.success for e in episodes) / len(episodes))
     assert sum(history[:3]) / 3 < 0.7  # starts at chance
     assert sum(history[-5:]) / 5 >= 0.95, history
+
+
+def test_stage_oracle_is_stored_with_the_observation_it_describes():
+    env = RecordingEnv(make_toy_env(EnvConfig(tasks={"main": 3, "pick": 1}, max_episode_steps=4),
+                                    ToyEnvConfig(kind="rearrange")))
+    st = RolloutStorage(6, env.num_envs, env.single_observation_space, (2, 16), 10, 4, env.task_index)
+    col = RolloutCollector(env, small_policy(), st, torch.full((4,), 0.99))
+    col.start(seed=0)
+    col.collect(0.95)
+    assert st.relevance[0].abs().sum() == 0  # no oracle reading for a reset state
+    for t, (_, _, term, trunc, info) in enumerate(env.log):
+        done = (term | trunc).unsqueeze(-1)
+        # info of step t speaks of the state after it, obs[t+1]; a fresh episode's first state reads 0.
+        torch.testing.assert_close(st.relevance[t + 1], torch.where(done, 0.0, info["relevance"]))
+    main_rows = st.relevance[1:4, :3]
+    assert torch.equal(main_rows.sum(-1), torch.ones(3, 3))  # exactly one stage relevant on main rows
+    assert st.relevance[:, 3].abs().sum() == 0  # and none on the pick row

@@ -9,7 +9,13 @@ from hpd_rearrange.algos.sac import SAC, ReplayBuffer, SACConfig, squash_correct
 from hpd_rearrange.config import load_config
 from hpd_rearrange.train import TrainConfig, train
 from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint
-from tests.toy_envs import ReachBanditVecEnv
+from tests.toy_envs import ReachBanditVecEnv, one_thread
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def test_squash_correction_is_log_one_minus_tanh_squared():

@@ -14,7 +14,13 @@ from hpd_rearrange.algos.spd import residual_reward, spd_policy_loss, spd_ppo_re
 from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
 from hpd_rearrange.envs.config import EnvConfig
 from hpd_rearrange.policy import distributions as D
-from tests.toy_envs import small_policy
+from tests.toy_envs import one_thread, small_policy
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def test_q_target_is_eq6_by_hand():

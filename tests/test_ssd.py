@@ -9,7 +9,13 @@ import torch
 
 from hpd_rearrange.algos.ssd import SSDConfig, distillation_loss, ssd_term
 from hpd_rearrange.policy import distributions as D
-from tests.toy_envs import obs_space, random_obs, small_policy
+from tests.toy_envs import obs_space, one_thread, random_obs, small_policy
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def gaussian_kl_1d(mu_p, sd_p, mu_q, sd_q):

@@ -13,12 +13,19 @@ from hpd_rearrange.config import load_config
 from hpd_rearrange.train import TrainConfig, train
 from hpd_rearrange.train.__main__ import main, resolve_config
 from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint
+from tests.toy_envs import one_thread
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 TINY = ["env_kind=toy", "policy.hidden_size=16", "policy.num_layers=1", "policy.state_mlp=[16]",
         "ppo.rollout_steps=8", "env.tasks={main: 2, pick: 1, open: 1}", "log.progress=false",
         "log.tensorboard=false"]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
 
 
 def tiny(run_dir, *extra) -> TrainConfig:
@@ -117,3 +124,33 @@ def test_shipped_configs_load_and_never_train_on_evaluation_splits():
     # The no-argument run: SSD in state mode, a few minutes on a CPU.
     default = TrainConfig()
     assert default.ssd.enabled and default.env.obs_mode == "state" and default.env_kind == "maniskill"
+
+
+def test_depth_mode_trains_with_the_resnet_encoder(tmp_path):
+    run = tmp_path / "depth"
+    summary = train(load_config(TrainConfig, None, [
+        *TINY, f"log.run_dir={run}", "env.obs_mode=depth", "env.camera_size=32", "policy.resnet=resnet18",
+        "policy.visual_dim=16", "policy.compressed_features=64", "ppo.rollout_steps=4", "total_steps=16"]))
+    assert summary["steps"] == 16
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ckpt["architecture"]["obs"]["image_keys"] == ["head_depth", "arm_depth"]
+    assert ckpt["model"]["encoder.trunk.0.weight"].shape[1] == 2  # conv1 over the two stacked depth images
+
+
+def test_the_default_env_kind_builds_the_simulator_vector_env(tmp_path, monkeypatch):
+    """env_kind=maniskill (the default) calls hpd_rearrange.envs.make_vector_env(cfg.env)."""
+    import hpd_rearrange.envs as envs
+    from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
+
+    calls = []
+
+    def fake_make_vector_env(env_cfg):
+        calls.append(env_cfg)
+        return make_toy_env(env_cfg, ToyEnvConfig())
+
+    monkeypatch.setattr(envs, "make_vector_env", fake_make_vector_env, raising=False)
+    cfg = load_config(TrainConfig, None, [o for o in TINY if not o.startswith("env_kind")] +
+                      [f"log.run_dir={tmp_path}", "total_steps=32", "env.seed=7"])
+    assert cfg.env_kind == "maniskill"
+    assert train(cfg)["steps"] == 32
+    assert len(calls) == 1 and calls[0].tasks == {"main": 2, "pick": 1, "open": 1} and calls[0].seed == 7

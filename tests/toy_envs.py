@@ -3,12 +3,26 @@ hpd_rearrange.algos.toy_envs because the trainer uses them at runtime)."""
 
 from __future__ import annotations
 
+import contextlib
+
 import gymnasium as gym
 import numpy as np
 import torch
 
 from hpd_rearrange.algos.toy_envs import STATE_SHAPES
 from hpd_rearrange.policy import PolicyConfig, RecurrentActorCritic
+
+
+@contextlib.contextmanager
+def one_thread():
+    """Run tiny networks on one intra-op thread: on a loaded 2-core machine, two spinning
+    OpenMP threads per process slow these tests down many times over."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def obs_space(depth: int | None = None) -> gym.spaces.Dict:

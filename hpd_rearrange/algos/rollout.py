@@ -5,7 +5,11 @@ the Gaussian and clipped to the action box only for the env (log-probabilities a
 unclipped sample); time-limit truncations are bootstrapped with γ·V(final observation) from
 `info["final_obs"]`; under SPD the reward becomes r̃ (see `algos.spd`) using the frozen
 prior, which keeps its own recurrent state; for the KL baseline the prior's distribution is
-stored for the update.
+stored for the update. `info` describes the state after the step — for an env whose episode
+just ended, its final state — so `info["relevance"]` of step t is stored as w(s_{t+1}) next to
+obs[t+1], except where an episode ended: the first state of the next episode has no oracle
+reading (the env's reset info is not passed on), so it gets w = 0 and that one step does not
+distil.
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ class RolloutCollector:
 
     def load_carry_state(self, state: dict) -> None:
         c = state["storage"]
-        self.storage.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"])
+        self.storage.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"], c["relevance"])
         self.prior_hidden = state["prior_hidden"]
 
     @torch.no_grad()
@@ -75,7 +79,7 @@ class RolloutCollector:
         st, policy, ft = self.storage, self.policy, self.finetune
         if st.step == st.num_steps:  # the previous rollout's last step is where this one starts
             c = st.carry()
-            st.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"])
+            st.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"], c["relevance"])
         use_prev = policy.cfg.prev_action
         episodes: list[EpisodeRecord] = []
         sums = {"reward/env": 0.0}
@@ -120,8 +124,8 @@ class RolloutCollector:
                                       self.task_ids[rows], action[rows].clamp(-1.0, 1.0) if use_prev else None).value
                 r = r.clone()
                 r[rows] += self.gamma[rows] * v_final
-            relevance = info["relevance"].to(self.device, torch.float32)
-            st.insert(action=action, log_prob=log_prob, value=out.value, reward=r, done=done, relevance=relevance,
+            relevance = info["relevance"].to(self.device, torch.float32) * (~done).unsqueeze(-1).float()
+            st.insert(action=action, log_prob=log_prob, value=out.value, reward=r, done=done, next_relevance=relevance,
                       next_obs=next_obs, next_hidden=out.hidden,
                       prior_mean=None if prior_out is None else prior_out.mean,
                       prior_log_std=None if prior_out is None else prior_out.log_std)

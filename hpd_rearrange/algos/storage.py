@@ -53,7 +53,7 @@ class RolloutStorage:
         self.values = z(t1, num_envs)
         self.rewards = z(num_steps, num_envs)
         self.dones = z(num_steps, num_envs, dtype=torch.bool)
-        self.relevance = z(num_steps, num_envs, num_subskills)
+        self.relevance = z(t1, num_envs, num_subskills)  # stage oracle w(s_t) of obs[t]
         self.advantages = z(num_steps, num_envs)
         self.returns = z(num_steps, num_envs)
         self.prior_mean = z(num_steps, num_envs, action_dim) if store_prior_dist else None
@@ -63,14 +63,18 @@ class RolloutStorage:
 
     # ------------------------------------------------------------------ writing
     def set_first(self, obs: dict[str, torch.Tensor], hidden, episode_start: torch.Tensor,
-                  prev_action: torch.Tensor) -> None:
-        """Put the carry (what the policy sees next) at index 0."""
+                  prev_action: torch.Tensor, relevance: torch.Tensor | None = None) -> None:
+        """Put the carry (what the policy sees next) at index 0 (relevance unknown: zeros)."""
         for k, v in obs.items():
             self.obs[k][0].copy_(v)
         self.hidden_h[0].copy_(hidden[0].transpose(0, 1))
         self.hidden_c[0].copy_(hidden[1].transpose(0, 1))
         self.episode_starts[0].copy_(episode_start)
         self.prev_actions[0].copy_(prev_action)
+        if relevance is None:
+            self.relevance[0].zero_()
+        else:
+            self.relevance[0].copy_(relevance)
         self.step = 0
 
     def current(self) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor], torch.Tensor, torch.Tensor]:
@@ -78,15 +82,15 @@ class RolloutStorage:
         hidden = (self.hidden_h[t].transpose(0, 1).contiguous(), self.hidden_c[t].transpose(0, 1).contiguous())
         return {k: v[t] for k, v in self.obs.items()}, hidden, self.episode_starts[t], self.prev_actions[t]
 
-    def insert(self, *, action, log_prob, value, reward, done, relevance, next_obs, next_hidden,
+    def insert(self, *, action, log_prob, value, reward, done, next_relevance, next_obs, next_hidden,
                prior_mean=None, prior_log_std=None) -> None:
+        """Step t's outcome; `next_relevance` is the stage oracle of next_obs (zeros where unknown)."""
         t = self.step
         self.actions[t].copy_(action)
         self.log_probs[t].copy_(log_prob)
         self.values[t].copy_(value)
         self.rewards[t].copy_(reward)
         self.dones[t].copy_(done)
-        self.relevance[t].copy_(relevance)
         if self.prior_mean is not None:
             self.prior_mean[t].copy_(prior_mean)
             self.prior_log_std[t].copy_(prior_log_std)
@@ -95,6 +99,7 @@ class RolloutStorage:
         self.hidden_h[t + 1].copy_(next_hidden[0].transpose(0, 1))
         self.hidden_c[t + 1].copy_(next_hidden[1].transpose(0, 1))
         self.episode_starts[t + 1].copy_(done)
+        self.relevance[t + 1].copy_(next_relevance)
         # The previous action as executed (clipped to the action box), zero at an episode start.
         self.prev_actions[t + 1].copy_(action.clamp(-1.0, 1.0) * (~done).unsqueeze(-1).to(action.dtype))
         self.step = t + 1
@@ -104,7 +109,8 @@ class RolloutStorage:
         t = self.num_steps
         return {"obs": {k: v[t].clone() for k, v in self.obs.items()},
                 "hidden": (self.hidden_h[t].transpose(0, 1).clone(), self.hidden_c[t].transpose(0, 1).clone()),
-                "episode_start": self.episode_starts[t].clone(), "prev_action": self.prev_actions[t].clone()}
+                "episode_start": self.episode_starts[t].clone(), "prev_action": self.prev_actions[t].clone(),
+                "relevance": self.relevance[t].clone()}
 
     # ------------------------------------------------------------------ returns
     def compute_returns(self, last_value: torch.Tensor, gamma: torch.Tensor, gae_lambda: float) -> None:

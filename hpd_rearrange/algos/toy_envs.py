@@ -5,11 +5,14 @@ implement exactly the contract of `hpd_rearrange.envs.make_vector_env`: batch-fi
 tensor observations (`joint`, `ee_pos`, `is_holding`, `obj_start`, `goal`, `task_id`, plus
 `head_depth`/`arm_depth` in depth mode), same-step auto-reset with `info["final_obs"]`, and
 `info` keys `success`, `relevance`, `prior_reward`, `episode_return`, `episode_length`,
-`episode_success`. `info["relevance"]` describes the state the action was taken in (s_t).
+`episode_success`. As in the simulator, `info` describes the state *after* the step (for an
+env whose episode ended: its last state, not the first one of the next episode), so
+`info["relevance"]` is the stage oracle of the returned observation's state.
 
 - `ToyRearrangeVecEnv`: a 2-D point-mass rearrangement with the benchmark's stages. The agent
-  drives its base (action dims 7, 8), grasps with dim 9 (< -0.5 closes, > 0.5 opens: Fetch's
-  +1 = open), and opens a closed receptacle with dim 0 (> 0.5 within reach). Main task: bring
+  drives its base (action dims 7, 8), grasps with dim 9 (> 0.5 grasps, < -0.5 releases, as the
+  simulator's magic grasp: + grasp, − release), and opens a closed receptacle with dim 0
+  (> 0.5 within reach). Main task: bring
   the object to the goal and release it within 0.15; in hard episodes the object starts in a
   closed receptacle that must be opened first. Sub-skills: navigate (reach the object), pick
   (start beside it, grasp it), place (start holding it, release it at the goal), open (start
@@ -113,8 +116,8 @@ class _ToyVecEnv(abc.ABC):
             bad = torch.nonzero(~torch.isfinite(action))[0].tolist()
             raise ValueError(f"step(): non-finite action at env {bad[0]}, dim {bad[1]}")
         action = action.clamp(-1.0, 1.0)
-        relevance = self._relevance()
         reward, prior_reward, success, terminated = self._transition(action)
+        relevance = self._relevance()
         self.t += 1
         self.ep_return += reward
         truncated = (self.t >= self.horizon) & ~terminated
@@ -213,11 +216,13 @@ class ToyRearrangeVecEnv(_ToyVecEnv):
         return torch.stack([r * angle.cos(), r * angle.sin()], dim=1)
 
     def _relevance(self) -> torch.Tensor:
-        """Stage oracle on main rows: holding → place; receptacle closed → open when within
-        reach else navigate; beside the object → pick; otherwise navigate."""
+        """Stage oracle on main rows, the simulator's table: holding → place near the goal, else
+        navigate; receptacle closed → open within reach, else navigate; beside the object → pick;
+        otherwise navigate."""
         near = (self.base - self.obj).norm(dim=1) < self.REACH
-        stage = torch.where(self.holding, 2, torch.where(~self.opened, torch.where(near, 3, 0),
-                                                           torch.where(near, 1, 0)))
+        near_goal = (self.base - self.goal).norm(dim=1) < self.REACH
+        stage = torch.where(self.holding, torch.where(near_goal, 2, 0),
+                            torch.where(~self.opened, torch.where(near, 3, 0), torch.where(near, 1, 0)))
         rel = torch.nn.functional.one_hot(stage, len(TASK_NAMES) - 1).float()
         return rel * self._is("main").unsqueeze(1)
 
@@ -228,8 +233,8 @@ class ToyRearrangeVecEnv(_ToyVecEnv):
         near_obj = (self.base - self.obj).norm(dim=1) < self.REACH
         opens = (~self.opened) & near_obj & (action[:, 0] > 0.5)
         self.opened = self.opened | opens
-        grasps = (~self.holding) & self.opened & near_obj & (action[:, 9] < -0.5)
-        releases = self.holding & (action[:, 9] > 0.5)
+        grasps = (~self.holding) & self.opened & near_obj & (action[:, 9] > 0.5)
+        releases = self.holding & (action[:, 9] < -0.5)
         self.holding = (self.holding | grasps) & ~releases
         self.obj = torch.where(self.holding.unsqueeze(1) | releases.unsqueeze(1), self.base, self.obj)
         placed = releases & ((self.obj - self.goal).norm(dim=1) < self.REACH)
@@ -254,14 +259,14 @@ class ToyRearrangeVecEnv(_ToyVecEnv):
         prior = torch.where(main, main_r, prior)
         sub = torch.where(nav, 2.0 * progress + 5.0 * nav_success,
               torch.where(self._is("pick"), 5.0 * grasps - 0.01,
-              torch.where(self._is("place"), 2.0 * progress + 5.0 * placed - 1.0 * drop_far,
+              torch.where(self._is("place"), 2.0 * progress + 5.0 * placed - 0.01,
                           5.0 * opens - 0.01)))
         reward = torch.where(main, reward, sub)
         prior = torch.where(main, prior, sub)
         success = torch.where(main, main_success, torch.where(nav, nav_success, torch.where(
             self._is("pick"), pick_success, torch.where(self._is("place"), place_success, open_success))))
-        # Place episodes end when the object is let go anywhere (the skill is over).
-        terminated = success | (self._is("place") & releases)
+        # An object dropped away from the goal lies where it fell and can be grasped again.
+        terminated = success
         return reward, prior, success, terminated
 
     def _observe(self) -> dict[str, torch.Tensor]:

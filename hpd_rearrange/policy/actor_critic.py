@@ -83,7 +83,8 @@ class RecurrentActorCritic(nn.Module):
         """What must agree for a checkpoint's weights to mean the same thing here."""
         from ..config import to_dict
 
-        return {"policy": to_dict(self.cfg), "obs": self.layout.signature(),
+        policy = {k: v for k, v in to_dict(self.cfg).items() if k not in PolicyConfig.INIT_ONLY}
+        return {"policy": policy, "obs": self.layout.signature(),
                 "action_dim": self.action_dim, "num_tasks": self.num_tasks}
 
     def initial_state(self, batch: int, device: torch.device | str | None = None) -> Hidden:

@@ -56,6 +56,9 @@ class PolicyConfig:
     # Action mean squashed by tanh into the action box [-1, 1] (Habitat's action_activation).
     mean_activation: str = "tanh"  # "tanh" | "none"
 
+    # Fields that only set initial values: a checkpoint's weights mean the same whatever they were.
+    INIT_ONLY = ("log_std_init",)
+
     def __post_init__(self) -> None:
         choices = {
             "encoder": ("auto", "resnet", "mlp"),

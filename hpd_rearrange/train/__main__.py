@@ -56,10 +56,11 @@ def main(argv: list[str] | None = None) -> int:
         print(dump_yaml(cfg), end="")
         return 0
     from . import train
+    from .trainer import EnvUnavailableError
 
     try:
         summary = train(cfg, resume)
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, EnvUnavailableError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if summary.get("rank", 0) == 0:

@@ -45,7 +45,7 @@ class TrainConfig:
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     log: LogConfig = field(default_factory=LogConfig)
-    total_steps: int = 60_000  # environment steps over all envs and ranks
+    total_steps: int = 10_000  # environment steps over all envs and ranks (a few CPU minutes in state mode)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda"
     torch_threads: int = 0  # 0: torch's default (split between ranks under torchrun)

@@ -52,6 +52,10 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+class EnvUnavailableError(RuntimeError):
+    """env_kind=maniskill but the simulator's vector env cannot be imported."""
+
+
 def build_env(cfg: TrainConfig, env_cfg: EnvConfig):
     """The vector env: the simulator's (imported here, lazily) or a toy one."""
     if cfg.env_kind == "toy":
@@ -59,7 +63,7 @@ def build_env(cfg: TrainConfig, env_cfg: EnvConfig):
     try:
         from ..envs import make_vector_env
     except ImportError as e:
-        raise RuntimeError("env_kind=maniskill needs hpd_rearrange.envs.make_vector_env, which could not be "
+        raise EnvUnavailableError("env_kind=maniskill needs hpd_rearrange.envs.make_vector_env, which could not be "
                            f"imported ({e}); env_kind=toy trains on the pure-torch toy envs instead") from e
     return make_vector_env(env_cfg)
 
