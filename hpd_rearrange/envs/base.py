@@ -54,6 +54,7 @@ from ..scenes.store import SceneStore, default_store
 from .config import TASK_NAMES
 from .grasp import Graspable, MagicGrasp
 from .navigation import STANDING_REACH
+from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
 from .robot import ACTION_DIM, ARM_JOINTS, ARM_REST, CAMERA_FAR, CAMERA_NEAR, GRASP_DIM, FetchHPD, rest_qpos
 from .stage import stage_relevance
 
@@ -64,6 +65,7 @@ BASE_LINKS = ("base_link", "torso_fixed_link", "l_wheel_link", "r_wheel_link", "
 ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
              "forearm_roll_link", "wrist_flex_link", "wrist_roll_link")
 COLLISION_IMPULSE = 1e-3  # N·s per physics step; smaller contacts are resting touches
+DEPTH_CAMERAS = {"head_depth": "fetch_head", "arm_depth": "fetch_hand"}  # observation key → camera uid
 
 
 @functools.lru_cache(maxsize=8)
@@ -98,9 +100,40 @@ def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
+def rotation_matrices(q: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3) rotation matrices of (N, 4) unit wxyz quaternions."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
 def to_frame(frame: Pose, points: torch.Tensor) -> torch.Tensor:
-    """World points (N, 3) expressed in the frames `frame` (N poses)."""
-    return (frame.inv() * Pose.create_from_pq(p=points)).p
+    """World points (N, 3) expressed in the frames `frame` (N poses).
+
+    One rotation matrix per frame instead of ManiSkill's Pose inverse + product (a dozen small
+    quaternion ops): this runs several times per step.
+    """
+    points = points.reshape(-1, 3)
+    return ((points - frame.p).unsqueeze(-2) @ rotation_matrices(frame.q)).squeeze(-2)
+
+
+def to_frame_many(frame: Pose, points: torch.Tensor) -> torch.Tensor:
+    """World points (N, K, 3) expressed in the frames `frame` (N poses), K points per frame."""
+    return (points - frame.p.unsqueeze(-2)) @ rotation_matrices(frame.q)
+
+
+def depth_from_position(position: np.ndarray) -> np.ndarray:
+    """(H, W) float32 depth in metres from the minimal shader's int16 position texture (mm).
+
+    Same arithmetic as ManiSkill's depth transform followed by our conversion: −z in millimetres,
+    / 1000, no geometry (0) → `CAMERA_FAR`, clipped to [near, far].
+    """
+    d = (-position[..., 2]).astype(np.float32) / np.float32(1000.0)
+    d[d <= 0] = CAMERA_FAR
+    return np.clip(d, CAMERA_NEAR, CAMERA_FAR, out=d)
 
 
 def link_open_aabb(rec: Receptacle, link_name: str, q: float):
@@ -132,7 +165,8 @@ class RearrangeEnv(BaseEnv):
 
     def __init__(self, *args, episodes: str = "train", difficulty: str | None = None, episode_order: str = "sample",
                  grasp_mode: str = "magic", camera_size: int = 128, horizon: int | None = None,
-                 scene_store: SceneStore | None = None, obs_mode: str = "state", robot_uids=None, **kwargs):
+                 scene_store: SceneStore | None = None, obs_mode: str = "state", robot_uids=None,
+                 render_mesh: str = "decimated", render_max_faces: int = DEFAULT_MAX_FACES, **kwargs):
         if grasp_mode not in ("magic", "physical"):
             raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
         if episode_order not in ("sample", "sequential"):
@@ -153,8 +187,12 @@ class RearrangeEnv(BaseEnv):
         self._cursor = 0
         self._grids: dict[str, OccupancyGrid] = {}
         # A per-env agent class carries the camera settings: no class-level state is shared between envs.
+        # The robot's visual meshes are render-only: simplified ones cut the CPU render cost ~10×
+        # (see render_assets.py); collision shapes, and so physics, are the same in every mode.
+        self.render_mesh = render_mesh
         agent_cls = type(f"FetchHPD_{camera_size}", (FetchHPD,),
-                         {"camera_size": camera_size, "with_cameras": obs_mode == "depth"})
+                         {"camera_size": camera_size, "with_cameras": obs_mode == "depth",
+                          "urdf_path": fetch_render_urdf(render_mesh, render_max_faces)})
         super().__init__(*args, obs_mode=obs_mode, robot_uids=robot_uids or agent_cls, reconfiguration_freq=1, **kwargs)
 
     # ------------------------------------------------------------------------------------------
@@ -243,6 +281,12 @@ class RearrangeEnv(BaseEnv):
                     handle=torch.tensor(handle, dtype=torch.float32, device=self.device))
 
     def _after_reconfigure(self, options):
+        # Fast depth path (one CPU scene): the SAPIEN cameras themselves, read without ManiSkill's
+        # generic sensor layer; elsewhere (GPU, batched scenes) `_get_obs_sensor_data` is used.
+        self._render_pending = False
+        self._depth_cams = None
+        if self.obs_mode == "depth" and not self.gpu_sim_enabled and self.num_envs == 1:
+            self._depth_cams = [self._sensors[uid].camera._render_cameras[0] for uid in DEPTH_CAMERAS.values()]
         self._grasp = [MagicGrasp(self.agent.tcp, self._graspables[i], env_index=i, gpu=self.gpu_sim_enabled)
                        for i in range(self.num_envs)]
         # Robot links by role, as entity names (contacts report entities).
@@ -381,7 +425,31 @@ class RearrangeEnv(BaseEnv):
         if self.gpu_sim_enabled:
             for g in self._grasp:
                 g.follow_kinematically()
+        self._begin_render()
         self._count_collisions()
+
+    def _begin_render(self) -> None:
+        """Submit this step's camera renders now, right after physics.
+
+        Nothing moves between here and `get_obs` (grasps act before physics), so the images are
+        those of the final state; lavapipe rasterises on its own threads while Python evaluates
+        the step (collisions, info, reward), and `get_obs` only waits for what is left.
+        """
+        if self._depth_cams is None:
+            return
+        for obj in self._hidden_objects:
+            obj.hide_visual()
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        for cam in self._depth_cams:
+            cam.take_picture()
+        self._render_pending = True
+
+    def _depth_images(self) -> list[np.ndarray]:
+        """(head, arm) int16 position textures (mm, last channel the segmentation id) of the current state."""
+        if not self._render_pending:
+            self._begin_render()
+        self._render_pending = False
+        return [cam.get_picture("PositionSegmentation") for cam in self._depth_cams]
 
     def _count_collisions(self) -> None:
         if self.gpu_sim_enabled:
@@ -511,20 +579,27 @@ class RearrangeEnv(BaseEnv):
         q = self.agent.robot.get_qpos()
         task = torch.zeros((self.num_envs, len(TASK_NAMES)), dtype=torch.float32, device=self.device)
         task[:, self.task_index] = 1.0
+        # All frame changes in two batched transforms: (tcp, start, goal) → base, (start, goal) → gripper.
+        in_base = to_frame_many(base, torch.stack([s["tcp"], self.obj_start_pos, self.goal_pos], dim=1)).float()
+        in_ee = to_frame_many(ee, torch.stack([self.obj_start_pos, self.goal_pos], dim=1)).float()
         obs = dict(
             joint=q[:, self._arm_qidx].float(),
-            ee_pos=to_frame(base, s["tcp"]).float(),
+            ee_pos=in_base[:, 0],
             is_holding=s["holding_any"].float()[:, None],
-            obj_start=torch.cat([to_frame(base, self.obj_start_pos), to_frame(ee, self.obj_start_pos)], dim=-1).float(),
-            goal=torch.cat([to_frame(base, self.goal_pos), to_frame(ee, self.goal_pos)], dim=-1).float(),
+            obj_start=torch.cat([in_base[:, 1], in_ee[:, 0]], dim=-1),
+            goal=torch.cat([in_base[:, 2], in_ee[:, 1]], dim=-1),
             task_id=task,
         )
         if self.obs_mode == "depth":
-            images = self._get_obs_sensor_data()
-            for key, cam in (("head_depth", "fetch_head"), ("arm_depth", "fetch_hand")):
-                d = images[cam]["depth"].float() / 1000.0  # ManiSkill depth is int16 millimetres
-                d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
-                obs[key] = d.permute(0, 3, 1, 2).contiguous()
+            if self._depth_cams is not None:
+                for key, pos in zip(DEPTH_CAMERAS, self._depth_images(), strict=True):
+                    obs[key] = torch.from_numpy(depth_from_position(pos)[None, None])
+            else:
+                images = self._get_obs_sensor_data()
+                for key, cam in DEPTH_CAMERAS.items():
+                    d = images[cam]["depth"].float() / 1000.0  # ManiSkill depth is int16 millimetres
+                    d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
+                    obs[key] = d.permute(0, 3, 1, 2).contiguous()
         return obs
 
     # ------------------------------------------------------------------------------------------

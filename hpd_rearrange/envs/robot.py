@@ -72,7 +72,9 @@ class HoldJointsController(PDJointPosController):
         self.set_drive_targets(self._targets())
 
     def set_action(self, action):
-        self.set_drive_targets(self._targets())
+        # The targets set at reset (every episode start resets the controllers) stay in the PhysX
+        # drives; setting them again each step would only cost time.
+        pass
 
 
 @dataclass
