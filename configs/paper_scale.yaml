@@ -9,6 +9,9 @@ env:
 policy:
   resnet: resnet50
 ppo:
+  # 32 envs × 128 steps: 8 minibatches of 512 sequences-steps keep ResNet50's activations for
+  # one backward pass (two 128×128 depth images per step) well inside an 80 GB GPU.
+  num_minibatches: 8
   lr: 3.0e-4
   lr_final: 0.0
   lr_schedule: linear

@@ -11,6 +11,8 @@ env:
   tasks: {main: 4, navigate: 1, pick: 1, place: 1, open: 1}
 policy:
   resnet: resnet18
+# Memory: one PPO minibatch (8 envs × 128 steps / 2) backpropagates through the ResNet on 512
+# steps at once, about 9 GB with ResNet18 on a CPU; raise ppo.num_minibatches to use less.
 ssd:
   enabled: true
   coef: 0.05

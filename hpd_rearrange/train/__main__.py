@@ -21,11 +21,16 @@ from .config import TrainConfig
 
 
 def resolve_config(name: str) -> Path:
-    """A path as given, or a bare name looked up as configs/<name>.yaml in the data root."""
+    """A path as given, or a bare name looked up as configs/<name>.yaml: in the working
+    directory, else in the repository (or HPD_DATA_ROOT) the package belongs to."""
     path = Path(name)
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in name:
         return path
-    return data_root() / "configs" / f"{name}.yaml"
+    candidates = [Path("configs"), Path(__file__).resolve().parents[2] / "configs", data_root() / "configs"]
+    for folder in candidates:
+        if (folder / f"{name}.yaml").is_file():
+            return folder / f"{name}.yaml"
+    return candidates[1] / f"{name}.yaml"  # not found: the error names the repository's configs folder
 
 
 def parse_args(argv: list[str] | None = None) -> tuple[TrainConfig, str | None, bool]:
