@@ -8,7 +8,7 @@ where it is (no snapping); a negative grasp action releases it; zero changes not
 How the attachment is made (CPU simulation): a `PhysxDriveComponent` (a PhysX D6 joint) between
 the gripper link and the grasped body, created at grasp time with the current relative pose.
 Objects are locked in all six axes (they move rigidly with the gripper and still collide with the
-world); handles are locked in translation only, a ball joint, so a fridge door can swing while
+world, though not with the robot itself while held); handles are locked in translation only, a ball joint, so a fridge door can swing while
 the gripper holds its handle. Releasing removes the joint.
 
 GPU simulation cannot create joints after start-up; there the held object follows the gripper
@@ -23,6 +23,9 @@ import sapien
 import torch
 
 GRASP_RADIUS = 0.15  # metres, gripper reference point → object centre / handle centre
+# A group-2 collision bit set on every robot link (by MagicGrasp) and on an object while it is
+# held: shapes sharing a group-2 bit do not collide, so a held object never fights the arm.
+HELD_BIT = 29
 
 
 @dataclass
@@ -45,6 +48,8 @@ class MagicGrasp:
     def __init__(self, gripper_link, graspables: list[Graspable], env_index: int = 0, gpu: bool = False):
         self.gripper = gripper_link  # batched over sub-scenes; this grasp reads row `env_index`
         self.env_index = env_index
+        for link in gripper_link.articulation.links:  # see HELD_BIT
+            link.set_collision_group_bit(group=2, bit_idx=HELD_BIT, bit=1)
         self.graspables = graspables
         self.gpu = gpu
         self.held: Graspable | None = None
@@ -87,6 +92,8 @@ class MagicGrasp:
                 drive.set_limit_cone(0.0, 0.0)
             child.entity.add_component(drive)
             self._drive = drive
+        if item.kind == "object":
+            item.body.set_collision_group_bit(group=2, bit_idx=HELD_BIT, bit=1)
         self.held = item
 
     def place_in_gripper(self, item: Graspable, offset: sapien.Pose) -> None:
@@ -104,6 +111,8 @@ class MagicGrasp:
         if self._drive is not None:
             self._drive.entity.remove_component(self._drive)
             self._drive = None
+        if item.kind == "object":
+            item.body.set_collision_group_bit(group=2, bit_idx=HELD_BIT, bit=0)
         self.held = None
         self._offset = None
         return item

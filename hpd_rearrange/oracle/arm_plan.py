@@ -1,0 +1,160 @@
+"""Collision-aware arm paths for the oracle: straight Cartesian segments, IK waypoints, box checks.
+
+The arm is approximated by points sampled along its links (shoulder → gripper); the scene by the
+axis-aligned boxes of the SceneSpec (walls, furniture parts, a container's moving part at its
+current opening), inflated by the arm's radius. A candidate path — a list of IK waypoints along
+segments — is kept if none of its arm points falls inside a box; among several approach options
+the first collision-free one is used, else the one with the fewest collisions. The IK uses the
+null space of the positional Jacobian to stay near a nominal posture (elbow up), which keeps the
+forearm above table tops.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from ..envs.robot import ARM_JOINTS
+from ..scenes.spec import SceneSpec
+from .arm_ik import ArmIK
+
+ARM_LINK_CHAIN = ("shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link", "forearm_roll_link",
+                  "wrist_flex_link", "wrist_roll_link", "gripper_link")
+ARM_RADIUS = 0.05
+POINT_SPACING = 0.03
+
+
+def scene_boxes(spec: SceneSpec, open_links: dict | None = None) -> np.ndarray:
+    """(K, 6) world AABBs (x0, y0, z0, x1, y1, z1): walls and every receptacle part.
+
+    `open_links` maps (receptacle id, link name) → joint position; those links' parts are placed
+    at that opening (others closed).
+    """
+    from ..envs.base import link_open_aabb  # noqa: F401  (same transform, per part below)
+    from ..scenes.builder import joint_frame
+
+    import sapien
+
+    boxes = []
+    for w in spec.walls:
+        c, h = np.asarray(w.center), np.asarray(w.half_size)
+        boxes.append(np.concatenate([c - h, c + h]))
+    for rec in spec.receptacles:
+        x, y, yaw = rec.pose
+        rot = sapien.Pose([x, y, 0.0], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        parts = [(p, sapien.Pose()) for p in rec.parts]
+        for lk in rec.links:
+            q = (open_links or {}).get((rec.id, lk.name), 0.0)
+            frame = joint_frame(lk)
+            motion = sapien.Pose([q, 0, 0]) if lk.joint.type == "prismatic" else \
+                sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])
+            parts += [(p, frame * motion * frame.inv()) for p in lk.parts]
+        for part, move in parts:
+            corners = []
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    for sz in (-1, 1):
+                        local = [part.center[0] + sx * part.half_size[0], part.center[1] + sy * part.half_size[1],
+                                 part.center[2] + sz * part.half_size[2]]
+                        corners.append((rot * move * sapien.Pose(local)).p)
+            corners = np.asarray(corners)
+            boxes.append(np.concatenate([corners.min(0), corners.max(0)]))
+    return np.asarray(boxes, dtype=np.float32)
+
+
+class ArmPlanner:
+    def __init__(self, ik: ArmIK | None = None):
+        self.ik = ik or ArmIK()
+
+    # -- kinematics ----------------------------------------------------------------------------
+    def arm_points(self, q: torch.Tensor) -> torch.Tensor:
+        """(P, 3) points along the arm's links in the base frame for one configuration (1, 7)."""
+        fk = self.ik.chain.forward_kinematics(self.ik._full(q), end_only=False)
+        origins = [fk[name].get_matrix()[0, :3, 3] for name in ARM_LINK_CHAIN]
+        pts = []
+        for a, b in zip(origins[:-1], origins[1:], strict=True):
+            n = max(2, int(float(torch.linalg.norm(b - a)) / POINT_SPACING) + 1)
+            t = torch.linspace(0, 1, n)[:, None]
+            pts.append(a + t * (b - a))
+        return torch.cat(pts)
+
+    def solve(self, target: torch.Tensor, q: torch.Tensor, q_nominal: torch.Tensor | None = None,
+              iters: int = 80, tol: float = 0.004, null_gain: float = 0.2):
+        """Position IK from `q` (1, 7) to `target` (3,), base frame, pulled toward `q_nominal`."""
+        ik = self.ik
+        q = q.clone().float()
+        lam2 = ik.damping ** 2
+        for _ in range(iters):
+            full = ik._full(q)
+            err = target[None] - ik.chain.forward_kinematics(full).get_matrix()[:, :3, 3]
+            if float(err.norm()) < tol:
+                break
+            jac = ik.chain.jacobian(full)[:, :3, ik._arm_cols]
+            jinv = jac.transpose(1, 2) @ torch.linalg.inv(jac @ jac.transpose(1, 2) + lam2 * torch.eye(3))
+            dq = (jinv @ err[..., None])[..., 0]
+            if q_nominal is not None:
+                null = torch.eye(7) - jinv @ jac
+                dq = dq + (null @ (null_gain * (q_nominal - q))[..., None])[..., 0]
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3), ik.lower, ik.upper)
+        res = float(torch.linalg.norm(target - ik.forward(q)[0]))
+        return q, res
+
+    # -- collision ------------------------------------------------------------------------------
+    @staticmethod
+    def _hits(points_world: np.ndarray, boxes: np.ndarray, radius: float = ARM_RADIUS) -> int:
+        if len(boxes) == 0:
+            return 0
+        lo = boxes[None, :, :3] - radius
+        hi = boxes[None, :, 3:] + radius
+        p = points_world[:, None, :]
+        inside = np.all((p > lo) & (p < hi), axis=-1)
+        return int(inside.any(axis=1).sum())
+
+    def collisions(self, q: torch.Tensor, base_pose, boxes: np.ndarray) -> int:
+        """Arm points of configuration q inside (inflated) scene boxes; base_pose = (x, y, yaw)."""
+        pts = self.arm_points(q).numpy()
+        x, y, yaw = base_pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        world = np.stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1], pts[:, 2]], axis=1)
+        return self._hits(world, boxes)
+
+    # -- paths ----------------------------------------------------------------------------------
+    def line(self, q0: torch.Tensor, p_to: torch.Tensor, q_nominal, step: float = 0.04):
+        """IK waypoints along the straight gripper segment from FK(q0) to p_to; None if IK fails."""
+        p_from = self.ik.forward(q0)[0]
+        n = max(1, int(math.ceil(float(torch.linalg.norm(p_to - p_from)) / step)))
+        qs, q = [], q0
+        for k in range(1, n + 1):
+            q, res = self.solve(p_from + (p_to - p_from) * (k / n), q, q_nominal)
+            if res > 0.02:
+                return None
+            qs.append(q)
+        return qs
+
+    def best_path(self, q0, segments_options, base_pose, boxes, q_nominals):
+        """Among options (lists of gripper points, base frame) × nominal postures, the first collision-free
+        path of IK waypoints; else the one with the fewest collisions. Returns (waypoints, collisions)."""
+        best, best_hits = None, math.inf
+        for q_nom in q_nominals:
+            for points in segments_options:
+                qs, q, ok = [], q0, True
+                for p in points:
+                    seg = self.line(q, p, q_nom)
+                    if seg is None:
+                        ok = False
+                        break
+                    qs += seg
+                    q = seg[-1]
+                if not ok:
+                    continue
+                hits = sum(self.collisions(qq, base_pose, boxes) for qq in qs)
+                if hits == 0:
+                    return qs, 0
+                if hits < best_hits:
+                    best, best_hits = qs, hits
+        return best, best_hits
+
+
+__all__ = ["ArmPlanner", "scene_boxes", "ARM_JOINTS"]

@@ -1,0 +1,403 @@
+"""The oracle expert: a scripted policy with privileged state, acting through the 10-dim action.
+
+No teleporting: every motion is produced by the same actions a learned policy sends.
+  * base: an A* path on the scene's occupancy grid (`scenes/occupancy.py`) to a standing cell in
+    front of what is to be manipulated, followed by pure pursuit (turn toward a look-ahead point,
+    drive when roughly facing it), then a turn to face the target;
+  * arm: position IK (`arm_ik.py`, pytorch_kinematics) along straight Cartesian segments in the
+    base frame — tucked → a ready pose high in front → in front of the target → the target —
+    executed as joint-delta actions;
+  * grasp: the magic grasp of the env (grasp action +1 / −1);
+  * drawers: grasp the handle, back the base straight out along the drawer's axis;
+  * fridge doors: grasp the handle and swing it along its arc with the arm while the base backs
+    away, then push it further open from the inside of its free edge.
+The script is a generator of actions; `act(obs)` returns its next action. Each sub-skill task is
+solved by the part of the script that matches it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from ..envs.base import OPEN_FRACTION, to_frame, wrap_angle
+from ..envs.navigation import cell_centers, standing_cells
+from ..envs.robot import ARM_REST
+from ..scenes.occupancy import OccupancyGrid
+from .arm_ik import ArmIK, joint_step_action
+from .arm_plan import ArmPlanner, scene_boxes
+
+READY = torch.tensor([0.30, 0.0, 1.10])  # gripper, base frame: high in front, clear of furniture tops
+STAND_DIST = (0.55, 0.8)  # preferred base-centre → target distances when manipulating
+MAX_ARM_STEPS = 60  # per arm segment
+
+
+def _action(arm=None, forward=0.0, turn=0.0, grasp=0.0) -> np.ndarray:
+    a = np.zeros(10, np.float32)
+    if arm is not None:
+        a[:7] = arm
+    a[7], a[8], a[9] = forward, turn, grasp
+    return a
+
+
+class OracleExpert:
+    """Scripted expert for one single-env task (an `HPDGymEnv` from `make_env`)."""
+
+    def __init__(self, env, ik: ArmIK | None = None):
+        self.env = env
+        self.ik = ik or ArmIK()
+        self.planner = ArmPlanner(self.ik)
+        # Ready pose: gripper high in front (upper arm raised), from a raised seed posture.
+        raised = torch.tensor([[0.0, -0.9, 0.0, 1.4, 0.0, 1.0, 0.0]])
+        self.ready_q, _ = self.planner.solve(READY.clone(), raised, raised)
+        self._gen = None
+        self.failure: str | None = None  # why the script gave up, if it did
+
+    # -- policy interface --------------------------------------------------------------------
+    def reset(self) -> None:
+        self.failure = None
+        self._gen = self._script()
+
+    def act(self, obs=None) -> np.ndarray:
+        if self._gen is None:
+            self.reset()
+        try:
+            return next(self._gen)
+        except StopIteration:
+            self._gen = self._idle()
+            return next(self._gen)
+
+    def _idle(self):
+        while True:
+            yield _action(grasp=self._hold())
+
+    # -- privileged state --------------------------------------------------------------------
+    @property
+    def u(self):
+        return self.env.unwrapped
+
+    def _base(self):
+        p = self.u.agent.base_link.pose
+        yaw = float(2 * math.atan2(float(p.q[0, 3]), float(p.q[0, 0])))
+        return float(p.p[0, 0]), float(p.p[0, 1]), yaw
+
+    def _arm_q(self) -> torch.Tensor:
+        return self.u.agent.robot.get_qpos()[:, self.u._arm_qidx]
+
+    def _tcp_base(self) -> torch.Tensor:
+        return to_frame(self.u.agent.base_link.pose, self.u.agent.tcp.pose.p)[0]
+
+    def _to_base(self, p_world) -> torch.Tensor:
+        p = torch.as_tensor(p_world, dtype=torch.float32).reshape(1, 3)
+        return to_frame(self.u.agent.base_link.pose, p)[0]
+
+    def _holding(self) -> bool:
+        return self.u._grasp[0].held is not None
+
+    def _hold(self) -> float:
+        return 1.0 if self._holding() else 0.0
+
+    def _grid(self, extra=()) -> OccupancyGrid:
+        spec = self.u.spec[0]
+        return self.u.grid(spec) if not extra else OccupancyGrid(spec, extra_obstacles=extra)
+
+    # -- the script ----------------------------------------------------------------------------
+    def _script(self):
+        task = self.u.TASK
+        if task == "navigate":
+            yield from self._navigate_to(self.u._nav_target[0, :2].tolist())
+            return
+        if task == "pick":
+            yield from self._pick(at_start=True)
+            return
+        if task == "place":
+            yield from self._place(at_start=True)
+            return
+        if task == "open":
+            c = self.u._container[0]
+            yield from self._open(c["rid"], c["link"])
+            return
+        ep = self.u.ep[0]
+        if ep.container is not None:
+            yield from self._open(ep.container.receptacle, ep.container.link)
+            if self.failure:
+                return
+        yield from self._pick()
+        if self.failure:
+            return
+        yield from self._place()
+
+    # -- base motion ---------------------------------------------------------------------------
+    def _stand_cell(self, point, extra=(), dist=STAND_DIST, normal=None):
+        """A free standing cell near `point`, reachable from the base, preferring `dist` and `normal`."""
+        grid = self._grid(extra)
+        x, y, _ = self._base()
+        label = grid.component(x, y)
+        for lo, hi in (dist, (0.45, 0.95), (0.4, 1.3)):
+            cells = standing_cells(grid, point, reach=hi, min_dist=lo)
+            if label:
+                cells = cells[grid.labels[cells[:, 0], cells[:, 1]] == label] if len(cells) else cells
+            if len(cells):
+                break
+        else:
+            return None
+        c = cell_centers(grid, cells)
+        d = np.hypot(c[:, 0] - point[0], c[:, 1] - point[1])
+        cost = np.abs(d - 0.65)
+        if normal is not None:  # prefer standing squarely in front of the receptacle
+            v = (c - np.asarray(point[:2])) / d[:, None]
+            cost += 0.8 * (1.0 - v @ np.asarray(normal))
+        return tuple(c[int(np.argmin(cost))]), grid
+
+    def _navigate_to(self, point, extra=(), normal=None, face=True):
+        """Drive to a standing cell near `point` (x, y) and face it."""
+        found = self._stand_cell(point, extra, normal=normal)
+        if found is None:
+            self.failure = "no_standing_cell"
+            return
+        goal, grid = found
+        x, y, _ = self._base()
+        start = (x, y)
+        if not grid.is_free(x, y):  # pressed against something: plan from the nearest free cell
+            cells = grid.free_cells_in((x - 0.4, y - 0.4, x + 0.4, y + 0.4))
+            if len(cells):
+                cc = cell_centers(grid, cells)
+                start = tuple(cc[int(np.argmin(np.hypot(cc[:, 0] - x, cc[:, 1] - y)))])
+        path = grid.path(start, goal)
+        if path is None:
+            self.failure = "no_path"
+            return
+        yield from self._follow(path)
+        if face:
+            yield from self._turn_to(math.atan2(point[1] - self._base()[1], point[0] - self._base()[0]))
+
+    def _follow(self, path, lookahead=0.35, tol=0.08, max_steps=1200):
+        pts = np.asarray(path)
+        k = 0
+        for _ in range(max_steps):
+            x, y, yaw = self._base()
+            d = np.hypot(pts[:, 0] - x, pts[:, 1] - y)
+            k = max(k, int(np.argmin(d[k:])) + k)
+            if d[-1] < tol:
+                return
+            ahead = k
+            while ahead < len(pts) - 1 and d[ahead] < lookahead:
+                ahead += 1
+            tx, ty = pts[ahead]
+            err = float(wrap_angle(torch.tensor(math.atan2(ty - y, tx - x) - yaw)))
+            turn = float(np.clip(2.0 * err / math.pi, -1, 1))
+            fwd = float(np.clip(min(d[-1], 0.6) * 1.5, 0.15, 0.6)) if abs(err) < 0.6 else 0.0
+            yield _action(arm=self._hold_arm(), forward=fwd, turn=turn, grasp=self._hold())
+        self.failure = self.failure or "navigation_timeout"
+
+    def _turn_to(self, yaw_goal, tol=0.04, max_steps=120):
+        for _ in range(max_steps):
+            err = float(wrap_angle(torch.tensor(yaw_goal - self._base()[2])))
+            if abs(err) < tol:
+                return
+            yield _action(arm=self._hold_arm(), turn=float(np.clip(2.5 * err / math.pi, -1, 1)), grasp=self._hold())
+
+    def _drive(self, distance, speed=0.25):
+        """Straight line, backwards if negative (used to pull drawers)."""
+        x0, y0, _ = self._base()
+        for _ in range(int(abs(distance) / (speed * 0.05)) + 40):
+            x, y, _ = self._base()
+            if math.hypot(x - x0, y - y0) >= abs(distance) - 0.01:
+                return
+            yield _action(arm=self._hold_arm(), forward=math.copysign(speed, distance), grasp=self._hold())
+
+    def _hold_arm(self):
+        """Arm action that keeps the current joint targets (zero deltas)."""
+        return np.zeros(7, np.float32)
+
+    # -- arm motion ----------------------------------------------------------------------------
+    def _arm_to_q(self, q_goal: torch.Tensor, grasp: float, tol=0.015, max_steps=MAX_ARM_STEPS):
+        for _ in range(max_steps):
+            q = self._arm_q()
+            if float((q - q_goal).abs().max()) < tol:
+                return True
+            yield _action(arm=joint_step_action(q, q_goal)[0].numpy(), grasp=grasp)
+        return False
+
+    def _arm_follow(self, waypoints, grasp: float):
+        for q in waypoints[:-1]:
+            yield from self._arm_to_q(q, grasp, tol=0.05, max_steps=8)
+        if waypoints:
+            yield from self._arm_to_q(waypoints[-1], grasp, tol=0.01, max_steps=40)
+
+    def _joint_path(self, q_goal: torch.Tensor, n: int = 8):
+        q0 = self._arm_q()
+        return [q0 + (q_goal - q0) * (k / n) for k in range(1, n + 1)]
+
+    def _unfold(self, grasp: float):
+        """Arm to the ready pose (high in front) in joint space, if it is not there yet."""
+        if float((self._arm_q() - self.ready_q).abs().max()) > 0.05:
+            yield from self._arm_follow(self._joint_path(self.ready_q), grasp)
+
+    def _tuck(self, grasp: float):
+        yield from self._unfold(grasp)
+        yield from self._arm_follow(self._joint_path(torch.tensor([ARM_REST])), grasp)
+
+    def _boxes(self):
+        open_links = {}
+        for rid, art in self.u._arts[0].items():
+            q = art.get_qpos()[0]
+            for k, lk in enumerate(self.u.spec[0].receptacle(rid).links):
+                open_links[(rid, lk.name)] = float(q[k])
+        return scene_boxes(self.u.spec[0], open_links)
+
+    def _reach(self, point_world, grasp: float, approach: float = 0.12):
+        """Ready pose → a collision-checked approach (from the front, higher, or from above) → the point."""
+        yield from self._unfold(grasp)
+        target = self._to_base(point_world)
+        horiz = target.clone()
+        horiz[2] = 0.0
+        d = horiz / max(float(torch.linalg.norm(horiz)), 1e-6)
+        lift = torch.tensor([0.0, 0.0, 1.0])
+        options = [[target - approach * d + 0.06 * lift, target],
+                   [target - approach * d + 0.16 * lift, target],
+                   [target + 0.18 * lift, target]]
+        path, hits = self.planner.best_path(self._arm_q(), options, self._base(), self._boxes(),
+                                            [self.ready_q, self.ready_q * 0.5])
+        if path is None:
+            self.failure = self.failure or "ik_failed"
+            return False
+        self._last_path = path
+        yield from self._arm_follow(path, grasp)
+        return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
+
+    def _retract(self, grasp: float):
+        """Back along the last approach path to the ready pose."""
+        path = getattr(self, "_last_path", None) or []
+        yield from self._arm_follow(list(reversed(path))[::2] + [self.ready_q], grasp)
+
+    # -- skills --------------------------------------------------------------------------------
+    def _front_normal(self, rid):
+        yaw = self.u.spec[0].receptacle(rid).pose[2]
+        return (math.cos(yaw), math.sin(yaw))
+
+    def _pick(self, at_start: bool = False):
+        obj = self.u.target.pose.p[0].clone()
+        rid = self.u.ep[0].target.receptacle
+        rec = self.u.spec[0].receptacle(rid)
+        normal = self._front_normal(rid) if rec.access == "front" else None
+        yield from self._tuck(grasp=0.0)
+        yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal)
+        if self.failure:
+            return
+        yield from self._reach(obj + torch.tensor([0.0, 0.0, 0.05]), grasp=0.0)
+        yield _action(grasp=1.0)
+        held = self.u._grasp[0].held
+        if held is None or held.name != "target":
+            self.failure = "grasp_missed"
+            if held is not None:
+                yield _action(grasp=-1.0)
+            return
+        up = self._tcp_base() + torch.tensor([0.0, 0.0, 0.10])
+        path = self.planner.line(self._arm_q(), up, self.ready_q)
+        if path:
+            yield from self._arm_follow(path, grasp=1.0)
+        yield from self._retract(grasp=1.0)
+
+    def _place(self, at_start: bool = False):
+        goal = torch.tensor(self.u.ep[0].goal.position, dtype=torch.float32)
+        rid = self.u.ep[0].goal.receptacle
+        rec = self.u.spec[0].receptacle(rid)
+        normal = self._front_normal(rid) if rec.access == "front" else None
+        yield from self._unfold(grasp=1.0)
+        yield from self._navigate_to(goal[:2].tolist(), normal=normal)
+        if self.failure:
+            return
+        # Put the object's centre (not the gripper) at the goal: keep the current grasp offset.
+        offset = self.u.agent.tcp.pose.p[0] - self.u.target.pose.p[0]
+        yield from self._reach(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0)
+        yield _action(grasp=-1.0)
+        for _ in range(10):  # let it settle before moving the arm away
+            yield _action()
+        yield from self._retract(grasp=0.0)
+
+    def _open_obstacles(self):
+        """The opened container's moving part, as an obstacle for base planning."""
+        from ..envs.base import link_open_aabb
+
+        c = self.u._container[0]
+        if c is None or float(self.u.container_fraction()[0]) < 0.2:
+            return ()
+        rec = self.u.spec[0].receptacle(c["rid"])
+        q = float(c["art"].get_qpos()[0, c["index"]])
+        return (link_open_aabb(rec, c["link"], q),)
+
+    def _handle_world(self, rid, link):
+        g = next(item for item in self.u._grasp[0].graspables
+                 if item.kind == "handle" and item.receptacle == rid and item.link == link)
+        return g.reference_point()
+
+    def _joint_fraction(self, c) -> float:
+        return float(c["art"].get_qpos()[0, c["index"]]) / c["upper"]
+
+    def _open(self, rid, link):
+        rec = self.u.spec[0].receptacle(rid)
+        c = self.u._joint_info(0, rid, link)
+        normal = self._front_normal(rid)
+        handle = self._handle_world(rid, link)
+        yield from self._tuck(grasp=0.0)
+        yield from self._navigate_to(handle[:2].tolist(), normal=normal)
+        if self.failure:
+            return
+        # Face the receptacle squarely: the pull then runs along the robot's own axis.
+        yield from self._turn_to(math.atan2(-normal[1], -normal[0]))
+        yield from self._reach(handle, grasp=0.0, approach=0.10)
+        yield _action(grasp=1.0)
+        held = self.u._grasp[0].held
+        if held is None or held.kind != "handle":
+            self.failure = "handle_missed"
+            if held is not None:
+                yield _action(grasp=-1.0)
+            return
+        if rec.kind == "drawer_cabinet":
+            yield from self._drive(-(c["upper"] * 0.98))
+        else:
+            yield from self._swing_door(c)
+        yield _action(grasp=-1.0)
+        yield from self._retract(grasp=0.0)
+        if rec.kind == "fridge" and self._joint_fraction(c) < OPEN_FRACTION["fridge"]:
+            yield from self._push_door_open(c)
+        yield from self._tuck(grasp=0.0)
+        if self._joint_fraction(c) < OPEN_FRACTION[rec.kind]:
+            self.failure = "not_opened"
+
+    def _swing_door(self, c):
+        """Back away holding the handle (a ball joint): the door swings out along its arc."""
+        for _ in range(80):
+            if self._joint_fraction(c) >= 0.5:
+                return
+            yield _action(forward=-0.2, grasp=1.0)
+
+    def _push_door_open(self, c):
+        """With the door part open, push the inside of its free edge further round the hinge."""
+        rec = self.u.spec[0].receptacle(c["rid"])
+        lk = rec.link(c["link"])
+        hinge = np.asarray(rec.to_world(lk.joint.origin)[:2])
+        sign = math.copysign(1.0, lk.joint.axis[2])
+        for _ in range(3):
+            if self._joint_fraction(c) >= OPEN_FRACTION["fridge"]:
+                return
+            handle = self._handle_world(c["rid"], c["link"]).numpy()
+            radial = handle[:2] - hinge
+            r = float(np.linalg.norm(radial))
+            ang = math.atan2(radial[1], radial[0])
+            # Stand beyond the door's free edge, on its inner side, and sweep toward the open side.
+            inner = hinge + 0.75 * r * np.array([math.cos(ang - sign * 0.35), math.sin(ang - sign * 0.35)])
+            goal = hinge + 0.75 * r * np.array([math.cos(ang + sign * 0.6), math.sin(ang + sign * 0.6)])
+            yield from self._tuck(grasp=0.0)
+            yield from self._navigate_to(inner.tolist(), extra=self._open_obstacles(), face=True)
+            if self.failure:
+                return
+            yield from self._reach(torch.tensor([*inner, float(handle[2])]), grasp=0.0, approach=0.2)
+            to_goal = self._to_base(torch.tensor([*goal, float(handle[2])]))
+            path = self.planner.line(self._arm_q(), to_goal, self.ready_q)
+            if path:
+                yield from self._arm_follow(path, grasp=0.0)
+            yield from self._retract(grasp=0.0)
