@@ -55,7 +55,8 @@ from .config import TASK_NAMES
 from .grasp import Graspable, MagicGrasp
 from .navigation import STANDING_REACH
 from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
-from .robot import ACTION_DIM, ARM_JOINTS, ARM_REST, CAMERA_FAR, CAMERA_NEAR, GRASP_DIM, FetchHPD, rest_qpos
+from .robot import (ACTION_DIM, ARM_JOINTS, ARM_REST, CAMERA_FAR, CAMERA_NEAR, GRASP_DIM, FetchHPD,
+                    camera_shader_config, rest_qpos)
 from .stage import stage_relevance
 
 SUCCESS_RADIUS = 0.15  # metres, object centre → goal
@@ -166,7 +167,8 @@ class RearrangeEnv(BaseEnv):
     def __init__(self, *args, episodes: str = "train", difficulty: str | None = None, episode_order: str = "sample",
                  grasp_mode: str = "magic", camera_size: int = 128, horizon: int | None = None,
                  scene_store: SceneStore | None = None, obs_mode: str = "state", robot_uids=None,
-                 render_mesh: str = "decimated", render_max_faces: int = DEFAULT_MAX_FACES, **kwargs):
+                 render_mesh: str = "decimated", render_max_faces: int = DEFAULT_MAX_FACES,
+                 camera_shader: str = "depth", **kwargs):
         if grasp_mode not in ("magic", "physical"):
             raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
         if episode_order not in ("sample", "sequential"):
@@ -190,8 +192,10 @@ class RearrangeEnv(BaseEnv):
         # The robot's visual meshes are render-only: simplified ones cut the CPU render cost ~10×
         # (see render_assets.py); collision shapes, and so physics, are the same in every mode.
         self.render_mesh = render_mesh
+        camera_shader_config(camera_shader)  # validates the name now rather than at the first reset
         agent_cls = type(f"FetchHPD_{camera_size}", (FetchHPD,),
                          {"camera_size": camera_size, "with_cameras": obs_mode == "depth",
+                          "camera_shader": camera_shader,
                           "urdf_path": fetch_render_urdf(render_mesh, render_max_faces)})
         super().__init__(*args, obs_mode=obs_mode, robot_uids=robot_uids or agent_cls, reconfiguration_freq=1, **kwargs)
 
@@ -284,6 +288,7 @@ class RearrangeEnv(BaseEnv):
         # Fast depth path (one CPU scene): the SAPIEN cameras themselves, read without ManiSkill's
         # generic sensor layer; elsewhere (GPU, batched scenes) `_get_obs_sensor_data` is used.
         self._render_pending = False
+        self._defer_images = False
         self._depth_cams = None
         if self.obs_mode == "depth" and not self.gpu_sim_enabled and self.num_envs == 1:
             self._depth_cams = [self._sensors[uid].camera._render_cameras[0] for uid in DEPTH_CAMERAS.values()]
@@ -399,8 +404,16 @@ class RearrangeEnv(BaseEnv):
         ctrl = action.clone()
         # Magic grasp: fingers stay open. Physical: +1 closes (ManiSkill's Fetch gripper +1 opens).
         ctrl[:, GRASP_DIM] = 1.0 if self.grasp_mode == "magic" else -action[:, GRASP_DIM]
-        obs, reward, terminated, _, info = super().step(ctrl)
+        # The depth images are read last: the renders submitted after physics run while the info,
+        # the state observation and the reward are computed.
+        self._defer_images = self._depth_cams is not None
+        try:
+            obs, reward, terminated, _, info = super().step(ctrl)
+        finally:
+            self._defer_images = False
         truncated = (self.elapsed_steps >= self.horizon) & ~terminated
+        if self._depth_cams is not None:
+            self._add_depth(obs)
         return obs, reward, terminated, truncated, info
 
     def _apply_grasp(self, command: torch.Tensor) -> None:
@@ -443,6 +456,10 @@ class RearrangeEnv(BaseEnv):
         for cam in self._depth_cams:
             cam.take_picture()
         self._render_pending = True
+
+    def _add_depth(self, obs: dict) -> None:
+        for key, pos in zip(DEPTH_CAMERAS, self._depth_images(), strict=True):
+            obs[key] = torch.from_numpy(depth_from_position(pos)[None, None])
 
     def _depth_images(self) -> list[np.ndarray]:
         """(head, arm) int16 position textures (mm, last channel the segmentation id) of the current state."""
@@ -592,8 +609,8 @@ class RearrangeEnv(BaseEnv):
         )
         if self.obs_mode == "depth":
             if self._depth_cams is not None:
-                for key, pos in zip(DEPTH_CAMERAS, self._depth_images(), strict=True):
-                    obs[key] = torch.from_numpy(depth_from_position(pos)[None, None])
+                if not self._defer_images:  # else step() adds them after the reward
+                    self._add_depth(obs)
             else:
                 images = self._get_obs_sensor_data()
                 for key, cam in DEPTH_CAMERAS.items():

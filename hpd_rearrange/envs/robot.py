@@ -12,15 +12,19 @@ Action (all in [-1, 1], in this order):
 Head pan/tilt and torso lift have no action: a zero-dimensional controller holds them at
 `HEAD_TORSO_HOLD` (torso fully up for reach, head tilted down so the head camera sees a table top
 in front of the robot). Cameras: `head_depth` on the head camera link, `arm_depth` on the gripper
-(configurable size, near/far in `CAMERA_NEAR`/`CAMERA_FAR`, depth in metres).
+(configurable size, near/far in `CAMERA_NEAR`/`CAMERA_FAR`, depth in metres), drawn by a
+depth-only shader (`camera_shader_config`); the visual meshes are simplified ones by default
+(`render_assets.py`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+import sapien
 import torch
 from gymnasium import spaces
 from mani_skill.agents.controllers import (
@@ -31,6 +35,7 @@ from mani_skill.agents.controllers import (
 from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController
 from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.fetch.fetch import Fetch
+from mani_skill.render.shaders import ShaderConfig
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils.structs import Pose
 
@@ -53,6 +58,31 @@ GRIPPER_OPEN = 0.05  # finger joint position, metres
 CAMERA_FOV = math.pi / 2  # 90° (vertical and horizontal: square images)
 CAMERA_NEAR = 0.01  # metres
 CAMERA_FAR = 10.0  # metres; depth beyond it (or no geometry) reads as CAMERA_FAR
+
+
+SHADER_DIR = Path(__file__).parent / "shaders"
+CAMERA_SHADERS = ("depth", "minimal")  # ours (depth only) | ManiSkill's default for cameras
+
+
+def _position_segmentation(data):
+    # Same split as ManiSkill's `minimal` pack: int16 millimetres, −z is depth, last channel the id.
+    return {"position": data[..., :3], "depth": -data[..., [2]], "segmentation": data[..., [3]]}
+
+
+def camera_shader_config(shader: str) -> ShaderConfig | None:
+    """Shader of the depth cameras: `depth` (default) or ManiSkill's `minimal` (None: its default).
+
+    `depth` (`shaders/depth/`) rasterises view-space positions only: no lighting, no colour
+    texture, no composite pass. Its depth values equal the minimal shader's bit for bit (same
+    vertex arithmetic), at a fraction of lavapipe's cost (measured: `python -m hpd_rearrange.bench`).
+    """
+    if shader not in CAMERA_SHADERS:
+        raise ValueError(f"camera shader must be one of {CAMERA_SHADERS}, got {shader!r}")
+    if shader == "minimal":
+        return None
+    return ShaderConfig(shader_pack=str(SHADER_DIR / "depth"),
+                        texture_names={"PositionSegmentation": ["position", "depth", "segmentation"]},
+                        texture_transforms={"PositionSegmentation": _position_segmentation})
 
 
 class HoldJointsController(PDJointPosController):
@@ -90,19 +120,27 @@ class FetchHPD(Fetch):
     # Per-env subclasses set these (envs/base.py), so no class state is shared between envs.
     camera_size: int = 128
     with_cameras: bool = True
+    camera_shader: str = "depth"
 
     @property
     def _sensor_configs(self):
         if not self.with_cameras:
             return []  # state mode: no cameras are built at all
         size = self.camera_size
+        shader = camera_shader_config(self.camera_shader)
+        if shader is not None:
+            # Picture formats are global in SAPIEN and ManiSkill sets them only for its own packs;
+            # the cameras built right after this read the int16-millimetre format the minimal pack uses.
+            sapien.render.set_picture_format("PositionSegmentation", "r16g16b16a16sint")
+        extra = {} if shader is None else {"shader_config": shader}
         # Fetch's head camera looks along its link's +x; the arm camera sits behind the
         # gripper looking forward past the fingers.
         return [
             CameraConfig(uid="fetch_head", pose=Pose.create_from_pq([0, 0, 0], [1, 0, 0, 0]), width=size, height=size,
-                         fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="head_camera_link"),
+                         fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="head_camera_link", **extra),
             CameraConfig(uid="fetch_hand", pose=Pose.create_from_pq([-0.1, 0, 0.1], [1, 0, 0, 0]), width=size,
-                         height=size, fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="gripper_link"),
+                         height=size, fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="gripper_link",
+                         **extra),
         ]
 
     @property
