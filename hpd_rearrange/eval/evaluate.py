@@ -1,0 +1,193 @@
+"""`evaluate(EvalConfig)`: score a policy on the leaderboard splits and write its result.
+
+Order of work, so that bad input fails before anything runs or is written: resolve the policy
+(a checkpoint is loaded and its observation spec checked against the env's), hash and load
+each split (pinned SHA-256, scene hashes), then run every (split, episode, seed) job, then
+record the videos into a temporary folder, and only then write `results.md` and `results.json`
+(atomically) and move the videos into place.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ..envs.gym_env import ACTION_SPACE, observation_space
+from .metrics import aggregate
+from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
+from .report import STANDARD_HORIZON, code_version, run_kind, validate_result, write_result
+from .runner import Job, RunSettings, run_jobs
+from .splits import EVAL_SPLITS, check_split, read_pins
+
+
+@dataclass
+class EvalConfig:
+    policy: str = "random"  # random | oracle | checkpoint
+    checkpoint: str | None = None  # path of a training checkpoint (policy=checkpoint)
+    name: str | None = None  # row name in tables (default: the policy kind, or the checkpoint's run folder)
+    splits: list[str] = field(default_factory=lambda: list(EVAL_SPLITS))
+    seeds: int = 3  # seeds 0 .. seeds-1
+    seed_offset: int = 0  # first seed
+    episodes_limit: int | None = None  # evaluate only the first K episodes of each split (reduced run)
+    max_steps: int | None = None  # horizon override, for tests and smoke runs (reduced run)
+    grasp_mode: str = "magic"
+    workers: int = 2  # 0: in this process
+    video: int = 0  # record this many episodes per split as mp4 (seed = first seed)
+    out: str | None = None  # results folder (default runs/eval/<name>)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICY_KINDS:
+            raise ValueError(f"--policy must be one of {POLICY_KINDS}, got {self.policy!r}")
+        if self.policy == "checkpoint" and not self.checkpoint:
+            raise ValueError("--policy checkpoint needs --checkpoint PATH")
+        if self.policy != "checkpoint" and self.checkpoint:
+            raise ValueError(f"--checkpoint is only for --policy checkpoint (got --policy {self.policy})")
+        bad = [s for s in self.splits if s not in EVAL_SPLITS]
+        if bad or not self.splits or len(set(self.splits)) != len(self.splits):
+            raise ValueError(f"--splits must name distinct splits of {EVAL_SPLITS}, got {self.splits}")
+        self.splits = [s for s in EVAL_SPLITS if s in self.splits]  # table order
+        for key in ("seeds", "episodes_limit", "max_steps"):
+            v = getattr(self, key)
+            if v is not None and v < 1:
+                raise ValueError(f"--{key.replace('_', '-')} must be >= 1, got {v}")
+        if self.workers < 0 or self.video < 0:
+            raise ValueError("--workers and --video must be >= 0")
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seed_offset, self.seed_offset + self.seeds))
+
+    def row_name(self) -> str:
+        if self.name:
+            return self.name
+        if self.policy == "checkpoint":
+            p = Path(self.checkpoint)
+            return p.parent.parent.name if p.parent.name == "checkpoints" and p.parent.parent.name else p.stem
+        return self.policy
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc="episodes", unit="ep", disable=not enabled, dynamic_ncols=True)
+    count = {"done": 0, "success": 0}
+
+    def update(rec) -> None:
+        count["done"] += 1
+        count["success"] += int(rec.success)
+        bar.update(1)
+        bar.set_postfix(success=f"{100.0 * count['success'] / count['done']:.0f}%",
+                        last=f"{rec.split}[{rec.episode_index}]")
+
+    return bar, update
+
+
+class _ResetOnFirstAct:
+    """Adapts a leaderboard policy to `record_episode`, which resets the env but not the policy."""
+
+    def __init__(self, policy, seed_words):
+        self.policy, self.seed_words, self.started = policy, seed_words, False
+
+    def act(self, obs):
+        if not self.started:
+            self.policy.reset(self.seed_words)
+            self.started = True
+        return self.policy.act(obs)
+
+
+def record_videos(cfg: EvalConfig, settings: RunSettings, folder: Path) -> list[dict]:
+    """`cfg.video` episodes per split (the first ones, first seed), head | arm depth | third person."""
+    from ..envs import make_env
+    from ..envs.record import record_episode
+    from .policies import build_policy
+    from .runner import SPLIT_CODE
+
+    out = []
+    seed = cfg.seed_list[0]
+    for split in cfg.splits:
+        env = make_env("main", episodes=split, obs_mode="depth", camera_size=settings.camera_size,
+                       grasp_mode=settings.grasp_mode, horizon=settings.horizon, render_mode="rgb_array")
+        try:
+            policy = build_policy(settings.policy, env)
+            n = min(cfg.video, env.unwrapped.num_episodes, cfg.episodes_limit or cfg.video)
+            for k in range(n):
+                name = f"{split}_{k:03d}_seed{seed}.mp4"
+                summary = record_episode(env, _ResetOnFirstAct(policy, (seed, SPLIT_CODE[split], k)), folder / name,
+                                         seed=seed, options={"episode_index": k})
+                out.append({"split": split, "episode_index": k, "seed": seed, "path": f"videos/{name}",
+                            "steps": summary["steps"], "success": summary["success"]})
+        finally:
+            env.close()
+    return out
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run the evaluation of `cfg`, write `<out>/results.{json,md}`, return the result document."""
+    t_start = time.perf_counter()
+    name = cfg.row_name()
+    out_dir = Path(cfg.out) if cfg.out else Path("runs") / "eval" / name
+    # 1. the policy (checkpoint loaded and checked against the env's observation space)
+    obs_mode, camera_size, ckpt_desc = "state", 128, None
+    if cfg.policy == "checkpoint":
+        ckpt, ckpt_desc = describe_checkpoint(cfg.checkpoint)
+        env_settings = checkpoint_env_settings(cfg.checkpoint, ckpt)
+        obs_mode, camera_size = env_settings["obs_mode"], env_settings["camera_size"]
+        CheckpointPolicy(cfg.checkpoint, observation_space(obs_mode, camera_size), ACTION_SPACE, ckpt=ckpt)
+    spec = PolicySpec(cfg.policy, cfg.checkpoint, ckpt_desc["sha256"] if ckpt_desc else None)
+    # 2. the splits (pinned file hashes, scene hashes)
+    pins = read_pins()
+    infos = {s: check_split(s, pins) for s in cfg.splits}
+    counts = {s: min(infos[s].num_episodes, cfg.episodes_limit or infos[s].num_episodes) for s in cfg.splits}
+    seeds = cfg.seed_list
+    horizon = cfg.max_steps or STANDARD_HORIZON
+    settings = RunSettings(spec, obs_mode, camera_size, cfg.grasp_mode, cfg.max_steps,
+                           tuple((s, infos[s].sha256) for s in cfg.splits), torch_threads=1 if cfg.workers else 0)
+    # 3. the episodes
+    jobs = [Job(s, k, seed) for s in cfg.splits for seed in seeds for k in range(counts[s])]
+    bar, update = _progress_bar(len(jobs), cfg.progress)
+    try:
+        records = run_jobs(settings, jobs, cfg.workers, update)
+    finally:
+        bar.close()
+    # 4. videos, into a temporary folder beside the results
+    videos, tmp_videos = [], None
+    if cfg.video:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp_videos = Path(tempfile.mkdtemp(prefix=".videos.", dir=out_dir))
+    try:
+        if tmp_videos is not None:
+            videos = record_videos(cfg, settings, tmp_videos)
+        split_block = {s: {**infos[s].to_dict(), "evaluated": counts[s]} for s in cfg.splits}
+        doc = {
+            "format": "hpd_rearrange.eval_result", "version": 1, "name": name,
+            "created": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "wall_s": round(time.perf_counter() - t_start, 1),
+            "policy": {"kind": cfg.policy, "checkpoint": ckpt_desc},
+            "config": {"splits": cfg.splits, "seeds": seeds, "episodes_limit": cfg.episodes_limit, "horizon": horizon,
+                       "grasp_mode": cfg.grasp_mode, "obs_mode": obs_mode, "camera_size": camera_size,
+                       "workers": cfg.workers, "video": cfg.video, "eval_config": asdict(cfg)},
+            "run": run_kind(cfg.splits, split_block, cfg.episodes_limit, seeds, horizon),
+            "splits": split_block,
+            "code": code_version(),
+            "summary": aggregate(records, tuple(cfg.splits), tuple(seeds)),
+            "episodes": [r.to_dict() for r in records],
+            "videos": videos,
+        }
+        validate_result(doc)
+        write_result(out_dir, doc)
+        if tmp_videos is not None:
+            final = out_dir / "videos"
+            if final.exists():
+                shutil.rmtree(final)
+            tmp_videos.rename(final)
+            tmp_videos = None
+    finally:
+        if tmp_videos is not None:
+            shutil.rmtree(tmp_videos, ignore_errors=True)
+    doc["out_dir"] = str(out_dir)
+    return doc
