@@ -45,6 +45,7 @@ class EpisodeRecord:
     base_collisions: int
     arm_collisions: int
     drops: int
+    final_dist_obj_goal: float | None = None  # metres, target centre to goal at the episode's end
     failure: str | None = None  # the oracle's reason for giving up, if any
     wall_s: float = 0.0
 
@@ -54,7 +55,8 @@ class EpisodeRecord:
     @classmethod
     def from_dict(cls, d: dict) -> EpisodeRecord:
         names = {f.name for f in fields(cls)}
-        missing = [n for n in names if n not in d and n not in ("failure", "wall_s")]
+        optional = ("final_dist_obj_goal", "failure", "wall_s")
+        missing = [n for n in names if n not in d and n not in optional]
         if missing:
             raise ValueError(f"episode record {d.get('episode_id', '?')!r}: missing fields {sorted(missing)}")
         return cls(**{k: v for k, v in d.items() if k in names})

@@ -94,7 +94,8 @@ class EpisodeRunner:
             reached_object=bool(info["reached_object"]), opened=bool(info["opened"]), picked=bool(info["picked"]),
             reached_goal=bool(info["reached_goal"]), placed=bool(info["placed"]),
             base_collisions=int(info["base_collisions"]), arm_collisions=int(info["arm_collisions"]),
-            drops=int(info["drops"]), failure=getattr(policy, "failure", None),
+            drops=int(info["drops"]), final_dist_obj_goal=round(float(info["dist_obj_goal"]), 4),
+            failure=getattr(policy, "failure", None),
             wall_s=round(time.perf_counter() - t0, 3))
 
     def close(self) -> None:
