@@ -122,39 +122,35 @@ class ArmPlanner:
 
     # -- paths ----------------------------------------------------------------------------------
     def line(self, q0: torch.Tensor, p_to: torch.Tensor, q_nominal, step: float = 0.04):
-        """IK waypoints along the straight gripper segment from FK(q0) to p_to; None if IK fails."""
+        """IK waypoints along the straight gripper segment from FK(q0) to p_to, and the residual (m)
+        of the last one (beyond the arm's reach the path ends as close as the arm gets)."""
         p_from = self.ik.forward(q0)[0]
         n = max(1, int(math.ceil(float(torch.linalg.norm(p_to - p_from)) / step)))
-        qs, q = [], q0
+        qs, q, res = [], q0, 0.0
         for k in range(1, n + 1):
             q, res = self.solve(p_from + (p_to - p_from) * (k / n), q, q_nominal)
-            if res > 0.02:
-                return None
             qs.append(q)
-        return qs
+        return qs, res
 
-    def best_path(self, q0, segments_options, base_pose, boxes, q_nominals):
-        """Among options (lists of gripper points, base frame) × nominal postures, the first collision-free
-        path of IK waypoints; else the one with the fewest collisions. Returns (waypoints, collisions)."""
-        best, best_hits = None, math.inf
+    def best_path(self, q0, segments_options, base_pose, boxes, q_nominals, reach_tol: float = 0.03):
+        """Among options (lists of gripper points, base frame) × nominal postures: the first path that
+        reaches its end (within `reach_tol`) without collision; else the best by (reaches, collisions,
+        residual). Returns (waypoints, collisions, residual)."""
+        best, best_key = None, None
         for q_nom in q_nominals:
             for points in segments_options:
-                qs, q, ok = [], q0, True
+                qs, q, res = [], q0, 0.0
                 for p in points:
-                    seg = self.line(q, p, q_nom)
-                    if seg is None:
-                        ok = False
-                        break
+                    seg, res = self.line(q, p, q_nom)
                     qs += seg
                     q = seg[-1]
-                if not ok:
-                    continue
                 hits = sum(self.collisions(qq, base_pose, boxes) for qq in qs)
-                if hits == 0:
-                    return qs, 0
-                if hits < best_hits:
-                    best, best_hits = qs, hits
-        return best, best_hits
+                key = (res > reach_tol, hits, res)
+                if key[0] is False and hits == 0:
+                    return qs, 0, res
+                if best_key is None or key < best_key:
+                    best, best_key = qs, key
+        return best, best_key[1], best_key[2]
 
 
 __all__ = ["ArmPlanner", "scene_boxes", "ARM_JOINTS"]

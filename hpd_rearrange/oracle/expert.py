@@ -34,6 +34,11 @@ STAND_DIST = (0.55, 0.8)  # preferred base-centre → target distances when mani
 MAX_ARM_STEPS = 60  # per arm segment
 
 
+def _stand_distance(height: float) -> float:
+    """Preferred base → target distance: closer for low and high targets, which the arm reaches less far."""
+    return 0.5 if height < 0.6 or height > 1.15 else 0.62
+
+
 def _action(arm=None, forward=0.0, turn=0.0, grasp=0.0) -> np.ndarray:
     a = np.zeros(10, np.float32)
     if arm is not None:
@@ -130,8 +135,8 @@ class OracleExpert:
         yield from self._place()
 
     # -- base motion ---------------------------------------------------------------------------
-    def _stand_cell(self, point, extra=(), dist=STAND_DIST, normal=None):
-        """A free standing cell near `point`, reachable from the base, preferring `dist` and `normal`."""
+    def _stand_cell(self, point, extra=(), dist=STAND_DIST, normal=None, prefer=0.65):
+        """A free standing cell near `point`, reachable from the base, preferring `prefer` m and `normal`."""
         grid = self._grid(extra)
         x, y, _ = self._base()
         label = grid.component(x, y)
@@ -145,15 +150,23 @@ class OracleExpert:
             return None
         c = cell_centers(grid, cells)
         d = np.hypot(c[:, 0] - point[0], c[:, 1] - point[1])
-        cost = np.abs(d - 0.65)
+        cost = np.abs(d - prefer)
         if normal is not None:  # prefer standing squarely in front of the receptacle
             v = (c - np.asarray(point[:2])) / d[:, None]
             cost += 0.8 * (1.0 - v @ np.asarray(normal))
         return tuple(c[int(np.argmin(cost))]), grid
 
-    def _navigate_to(self, point, extra=(), normal=None, face=True):
+    def _near_standing(self, point, extra=(), normal=None, prefer=0.65, tol=0.3) -> bool:
+        """Is the base already within `tol` of the standing cell it would drive to?"""
+        found = self._stand_cell(point, extra, normal=normal, prefer=prefer)
+        if found is None:
+            return False
+        x, y, _ = self._base()
+        return math.hypot(found[0][0] - x, found[0][1] - y) < tol
+
+    def _navigate_to(self, point, extra=(), normal=None, face=True, prefer=0.65):
         """Drive to a standing cell near `point` (x, y) and face it."""
-        found = self._stand_cell(point, extra, normal=normal)
+        found = self._stand_cell(point, extra, normal=normal, prefer=prefer)
         if found is None:
             self.failure = "no_standing_cell"
             return
@@ -188,7 +201,9 @@ class OracleExpert:
             tx, ty = pts[ahead]
             err = float(wrap_angle(torch.tensor(math.atan2(ty - y, tx - x) - yaw)))
             turn = float(np.clip(2.0 * err / math.pi, -1, 1))
-            fwd = float(np.clip(min(d[-1], 0.6) * 1.5, 0.15, 0.6)) if abs(err) < 0.6 else 0.0
+            remaining = float(np.sum(np.hypot(*np.diff(pts[k:], axis=0).T))) if k < len(pts) - 1 else float(d[-1])
+            # Fast on long straight stretches, slow when turning or arriving.
+            fwd = float(np.clip(remaining * 1.2, 0.15, 1.0)) * max(0.0, 1.0 - abs(err) / 0.7)
             yield _action(arm=self._hold_arm(), forward=fwd, turn=turn, grasp=self._hold())
         self.failure = self.failure or "navigation_timeout"
 
@@ -259,14 +274,24 @@ class OracleExpert:
         options = [[target - approach * d + 0.06 * lift, target],
                    [target - approach * d + 0.16 * lift, target],
                    [target + 0.18 * lift, target]]
-        path, hits = self.planner.best_path(self._arm_q(), options, self._base(), self._boxes(),
-                                            [self.ready_q, self.ready_q * 0.5])
-        if path is None:
-            self.failure = self.failure or "ik_failed"
-            return False
+        path, hits, res = self.planner.best_path(self._arm_q(), options, self._base(), self._boxes(),
+                                                 [self.ready_q, self.ready_q * 0.5])
         self._last_path = path
         yield from self._arm_follow(path, grasp)
         return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
+
+    def _reach_closer(self, point_world, grasp: float, tol: float, measure=None, tries: int = 3):
+        """Reach; if still farther than `tol` (gripper, or `measure()`), back out, step the base closer, retry."""
+        for attempt in range(tries):
+            yield from self._reach(point_world, grasp)
+            err = measure() if measure else float(torch.linalg.norm(self.u.agent.tcp.pose.p[0] - point_world))
+            if err <= tol or attempt == tries - 1:
+                return err <= tol
+            yield from self._retract(grasp)
+            yield from self._turn_to(math.atan2(float(point_world[1]) - self._base()[1],
+                                                float(point_world[0]) - self._base()[0]))
+            yield from self._drive(min(0.15, err), speed=0.15)
+        return False
 
     def _retract(self, grasp: float):
         """Back along the last approach path to the ready pose."""
@@ -283,11 +308,16 @@ class OracleExpert:
         rid = self.u.ep[0].target.receptacle
         rec = self.u.spec[0].receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
-        yield from self._tuck(grasp=0.0)
-        yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal)
+        prefer = _stand_distance(float(obj[2]))
+        if self._near_standing(obj[:2].tolist(), self._open_obstacles(), normal, prefer):
+            yield from self._turn_to(math.atan2(float(obj[1]) - self._base()[1], float(obj[0]) - self._base()[0]))
+        else:
+            yield from self._tuck(grasp=0.0)
+            yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
             return
-        yield from self._reach(obj + torch.tensor([0.0, 0.0, 0.05]), grasp=0.0)
+        target = obj + torch.tensor([0.0, 0.0, 0.05])
+        yield from self._reach_closer(target, grasp=0.0, tol=0.10)
         yield _action(grasp=1.0)
         held = self.u._grasp[0].held
         if held is None or held.name != "target":
@@ -296,9 +326,8 @@ class OracleExpert:
                 yield _action(grasp=-1.0)
             return
         up = self._tcp_base() + torch.tensor([0.0, 0.0, 0.10])
-        path = self.planner.line(self._arm_q(), up, self.ready_q)
-        if path:
-            yield from self._arm_follow(path, grasp=1.0)
+        path, _ = self.planner.line(self._arm_q(), up, self.ready_q)
+        yield from self._arm_follow(path, grasp=1.0)
         yield from self._retract(grasp=1.0)
 
     def _place(self, at_start: bool = False):
@@ -307,12 +336,13 @@ class OracleExpert:
         rec = self.u.spec[0].receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         yield from self._unfold(grasp=1.0)
-        yield from self._navigate_to(goal[:2].tolist(), normal=normal)
+        yield from self._navigate_to(goal[:2].tolist(), normal=normal, prefer=_stand_distance(float(goal[2])))
         if self.failure:
             return
         # Put the object's centre (not the gripper) at the goal: keep the current grasp offset.
         offset = self.u.agent.tcp.pose.p[0] - self.u.target.pose.p[0]
-        yield from self._reach(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0)
+        yield from self._reach_closer(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0, tol=0.08,
+                                      measure=lambda: float(torch.linalg.norm(self.u.target.pose.p[0] - goal)))
         yield _action(grasp=-1.0)
         for _ in range(10):  # let it settle before moving the arm away
             yield _action()
@@ -361,19 +391,42 @@ class OracleExpert:
         else:
             yield from self._swing_door(c)
         yield _action(grasp=-1.0)
-        yield from self._retract(grasp=0.0)
         if rec.kind == "fridge" and self._joint_fraction(c) < OPEN_FRACTION["fridge"]:
+            yield from self._retract(grasp=0.0)
             yield from self._push_door_open(c)
-        yield from self._tuck(grasp=0.0)
+        else:
+            yield from self._unfold(grasp=0.0)
         if self._joint_fraction(c) < OPEN_FRACTION[rec.kind]:
             self.failure = "not_opened"
 
-    def _swing_door(self, c):
-        """Back away holding the handle (a ball joint): the door swings out along its arc."""
-        for _ in range(80):
-            if self._joint_fraction(c) >= 0.5:
+    def _swing_door(self, c, target_fraction: float = 0.9, speed: float = 0.3):
+        """Carry the held handle round the hinge with the base: the gripper, a point ahead of the
+        wheel axle, is steered along the arc (for a point at distance L ahead of a differential
+        drive, v = ṗ·h and ω = ṗ·h⊥ / L make it follow any velocity ṗ)."""
+        rec = self.u.spec[0].receptacle(c["rid"])
+        lk = rec.link(c["link"])
+        hinge = np.asarray(rec.to_world(lk.joint.origin)[:2])
+        sign = math.copysign(1.0, lk.joint.axis[2])
+        g0 = self.u.agent.tcp.pose.p[0, :2].numpy() - hinge
+        q0 = float(c["art"].get_qpos()[0, c["index"]])
+        goal_q = target_fraction * c["upper"]
+        for _ in range(400):
+            q = float(c["art"].get_qpos()[0, c["index"]])
+            if q >= goal_q or not self._holding():
                 return
-            yield _action(forward=-0.2, grasp=1.0)
+            theta = sign * (min(q + 0.12, goal_q) - q0)  # a little ahead of the door along the arc
+            cos, sin = math.cos(theta), math.sin(theta)
+            want = hinge + np.array([cos * g0[0] - sin * g0[1], sin * g0[0] + cos * g0[1]])
+            x, y, yaw = self._base()
+            tcp = self.u.agent.tcp.pose.p[0, :2].numpy()
+            vel = want - tcp
+            n = float(np.linalg.norm(vel))
+            vel = vel / n * min(speed, 3.0 * n) if n > 1e-6 else vel
+            heading = np.array([math.cos(yaw), math.sin(yaw)])
+            lateral = np.array([-math.sin(yaw), math.cos(yaw)])
+            ahead = max(float(np.dot(tcp - np.array([x, y]), heading)), 0.3)
+            v, w = float(vel @ heading), float(vel @ lateral) / ahead
+            yield _action(forward=float(np.clip(v, -1, 1)), turn=float(np.clip(w / math.pi, -1, 1)), grasp=1.0)
 
     def _push_door_open(self, c):
         """With the door part open, push the inside of its free edge further round the hinge."""
@@ -397,7 +450,6 @@ class OracleExpert:
                 return
             yield from self._reach(torch.tensor([*inner, float(handle[2])]), grasp=0.0, approach=0.2)
             to_goal = self._to_base(torch.tensor([*goal, float(handle[2])]))
-            path = self.planner.line(self._arm_q(), to_goal, self.ready_q)
-            if path:
-                yield from self._arm_follow(path, grasp=0.0)
+            path, _ = self.planner.line(self._arm_q(), to_goal, self.ready_q)
+            yield from self._arm_follow(path, grasp=0.0)
             yield from self._retract(grasp=0.0)
