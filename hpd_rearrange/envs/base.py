@@ -55,8 +55,17 @@ from .config import TASK_NAMES
 from .grasp import Graspable, MagicGrasp
 from .navigation import STANDING_REACH
 from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
-from .robot import (ACTION_DIM, ARM_JOINTS, ARM_REST, CAMERA_FAR, CAMERA_NEAR, GRASP_DIM, FetchHPD,
-                    camera_shader_config, rest_qpos)
+from .robot import (
+    ACTION_DIM,
+    ARM_JOINTS,
+    ARM_REST,
+    CAMERA_FAR,
+    CAMERA_NEAR,
+    GRASP_DIM,
+    FetchHPD,
+    camera_shader_config,
+    rest_qpos,
+)
 from .stage import stage_relevance
 
 SUCCESS_RADIUS = 0.15  # metres, object centre → goal
@@ -255,10 +264,17 @@ class RearrangeEnv(BaseEnv):
             graspables = [Graspable(name, "object", actor, sapien.Pose()) for name, actor in objects.items()]
             for rid, art in built.articulations.items():
                 rec = spec.receptacle(rid)
+                joints = {j.name: j for j in art.get_active_joints()}
                 for lk in rec.links:
                     link = art.links_map[f"{rid}_{lk.name}"]
                     offset = joint_frame(lk).inv() * sapien.Pose(list(lk.handle.center))
-                    graspables.append(Graspable(f"{rid}/{lk.name}", "handle", link, offset, rid, lk.name))
+                    yaw = rec.pose[2]
+                    ax, ay, az = lk.joint.axis
+                    axis = (math.cos(yaw) * ax - math.sin(yaw) * ay, math.sin(yaw) * ax + math.cos(yaw) * ay, az)
+                    graspables.append(Graspable(
+                        f"{rid}/{lk.name}", "handle", link, offset, rid, lk.name,
+                        joint=joints[f"{rid}_{lk.name}_joint"], joint_type=lk.joint.type, axis=axis,
+                        hinge=rec.to_world(lk.joint.origin), limits=tuple(lk.joint.limits)))
             self._graspables.append(graspables)
         self.target: Actor = Actor.merge(targets, "target") if n > 1 else targets[0]
         dev = self.device
@@ -433,6 +449,7 @@ class RearrangeEnv(BaseEnv):
                 item = g.release()
                 if item.name == "target":
                     self._events["released_target"][i] = True
+            g.drive_handle()
 
     def _after_control_step(self):
         if self.gpu_sim_enabled:
