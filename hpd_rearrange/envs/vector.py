@@ -100,9 +100,19 @@ def _pack_info(infos) -> dict:
     return out
 
 
-def _worker(conn, tasks, kwargs):
-    # One lavapipe thread per worker: the workers themselves are the parallelism.
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+def lavapipe_threads(workers: int) -> int:
+    """Rasteriser threads of Mesa's lavapipe per worker: the machine's cores shared out among the workers.
+
+    A worker submits its depth renders right after physics and reads them after the reward, so
+    its lavapipe threads draw while its Python runs; more threads than the worker's share of the
+    cores only make the workers preempt each other. `LP_NUM_THREADS` set by the user wins.
+    """
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def _worker(conn, tasks, kwargs, lp_threads=1):
+    os.environ.setdefault("LP_NUM_THREADS", str(lp_threads))
+    # Per-step tensors are tiny: torch's intra-op threads would only compete with the other workers.
     torch.set_num_threads(1)
     try:
         group = EnvGroup(tasks, kwargs)
@@ -126,9 +136,9 @@ def _worker(conn, tasks, kwargs):
 
 
 class _Remote:
-    def __init__(self, ctx, tasks, kwargs):
+    def __init__(self, ctx, tasks, kwargs, lp_threads=1):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker, args=(child, tasks, kwargs), daemon=True)
+        self.proc = ctx.Process(target=_worker, args=(child, tasks, kwargs, lp_threads), daemon=True)
         self.proc.start()
         self.n = len(tasks)
 
@@ -166,7 +176,8 @@ class MultiTaskVecEnv:
             self._local = None
             ctx = mp.get_context("spawn")
             chunks = np.array_split(np.arange(self.num_envs), min(cfg.workers, self.num_envs))
-            self._remotes = [_Remote(ctx, [self.slots[k] for k in c], kwargs) for c in chunks]
+            lp = lavapipe_threads(len(chunks))
+            self._remotes = [_Remote(ctx, [self.slots[k] for k in c], kwargs, lp) for c in chunks]
             for r in self._remotes:
                 if r.result() != None:  # noqa: E711 - the "ready" message carries None
                     raise RuntimeError("environment worker sent an unexpected start-up message")

@@ -1,0 +1,60 @@
+"""The throughput benchmark runs and writes its table and JSON; timings are never asserted.
+
+The run below is one row (`ours`, which also times the raw floor) at a few steps, so the test stays
+short; the summary and the table are checked on synthetic rows covering every configuration.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from hpd_rearrange.bench import GOALS, _summarise, format_table
+
+
+@pytest.mark.sim
+@pytest.mark.render
+@pytest.mark.slow
+def test_bench_runs_and_writes_its_fields(tmp_path):
+    out = tmp_path / "bench"
+    proc = subprocess.run([sys.executable, "-m", "hpd_rearrange.bench", "--steps", "6", "--out", str(out), "--only", "ours"],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads((out / "bench.json").read_text())
+    assert {"machine", "rows", "goals", "steps", "load_average_before", "load_average_after", "wall_seconds"} <= set(result)
+    assert {"cpu", "cores", "mani_skill", "sapien"} <= set(result["machine"])
+    rows = {r["row"]: r for r in result["rows"]}
+    assert set(rows) == {"floor", "ours"}
+    for r in rows.values():
+        assert {"steps", "seconds", "steps_per_s", "ms_per_step", "x_stock", "x_floor_time", "peak_rss_mb"} <= set(r)
+        assert r["steps"] == 6 and r["steps_per_s"] > 0 and r["peak_rss_mb"] > 0
+    assert rows["floor"]["x_floor_time"] == pytest.approx(1.0)
+    assert {"physics", "render_wait", "render_submit", "python"} <= set(rows["ours"]["profile_ms_per_step"])
+    assert set(result["goals"]) == {"time_vs_floor"}
+    assert "| ours |" in (out / "bench.md").read_text()
+
+
+def _row(name, steps_per_s, **extra):
+    return {"row": name, "steps": 100, "seconds": 100 / steps_per_s, "peak_rss_mb": 900.0, **extra}
+
+
+def test_summary_and_table_cover_every_goal():
+    rows = [_row("stock", 20.0), _row("floor", 400.0), _row("ours", 200.0, resets=1,
+                                                             profile_ms_per_step={"physics": 0.5, "python": 3.0}),
+            _row("ours-state", 300.0), _row("vec-state-1w", 100.0), _row("vec-state-2w", 190.0),
+            _row("vec-depth-1w", 80.0), _row("vec-depth-2w", 120.0),
+            {"row": "fidelity", "frames": 4, "tolerance_m": 0.02, "agree_fraction": 0.99, "max_qpos_gap": 0.0,
+             "head": {"agree_fraction": 1.0, "robot_silhouette_changed": 0.0, "robot_agree_fraction": 1.0},
+             "arm": {"agree_fraction": 0.98, "robot_silhouette_changed": 0.01, "robot_agree_fraction": 0.9}}]
+    goals = _summarise(rows)
+    assert goals["speedup_vs_stock"]["value"] == pytest.approx(10.0) and goals["speedup_vs_stock"]["met"]
+    assert goals["time_vs_floor"]["value"] == pytest.approx(2.0) and not goals["time_vs_floor"]["met"]
+    assert goals["vec_state_2w_vs_1w"]["met"] and not goals["vec_depth_2w_vs_1w"]["met"]
+    assert goals["fidelity_fraction"]["target"] == GOALS["fidelity_fraction"] and goals["fidelity_fraction"]["met"]
+    table = format_table(rows, goals)
+    assert "| ours | 100 | 1 | 200.0 | 5.00 | 10.0 | 2.00 | 900 |" in table
+    assert "| vec-state-2w | 100 | 0 | 190.0 |" in table
+    assert "Depth fidelity (4 frames" in table and "| time_vs_floor | 2.000 | ≤ 1.5 | NO |" in table
