@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {pin['file']} sha256 {pin['sha256']} ({pin['episodes']} episodes)")
         print(f"wrote {pins_path()}")
         return 0
-    from .evaluate import EvalConfig, evaluate
+    from .evaluation import EvalConfig, evaluate
     from .report import describe_run, fmt
 
     policy = args.policy or ("checkpoint" if args.checkpoint else "random")

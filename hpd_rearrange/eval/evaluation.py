@@ -9,17 +9,14 @@ record the videos into a temporary folder, and only then write `results.md` and 
 
 from __future__ import annotations
 
-import datetime as dt
 import shutil
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..envs.gym_env import ACTION_SPACE, observation_space
-from .metrics import aggregate
 from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
-from .report import STANDARD_HORIZON, code_version, run_kind, validate_result, write_result
+from .report import STANDARD_HORIZON, build_result, oracle_source_sha256, write_result
 from .runner import Job, RunSettings, run_jobs
 from .splits import EVAL_SPLITS, check_split, read_pins
 
@@ -134,6 +131,8 @@ def evaluate(cfg: EvalConfig) -> dict:
     # 1. the policy (checkpoint loaded and checked against the env's observation space)
     obs_mode, camera_size, ckpt_desc = "state", 128, None
     if cfg.policy == "checkpoint":
+        from ..envs.gym_env import ACTION_SPACE, observation_space
+
         ckpt, ckpt_desc = describe_checkpoint(cfg.checkpoint)
         env_settings = checkpoint_env_settings(cfg.checkpoint, ckpt)
         obs_mode, camera_size = env_settings["obs_mode"], env_settings["camera_size"]
@@ -163,22 +162,12 @@ def evaluate(cfg: EvalConfig) -> dict:
         if tmp_videos is not None:
             videos = record_videos(cfg, settings, tmp_videos)
         split_block = {s: {**infos[s].to_dict(), "evaluated": counts[s]} for s in cfg.splits}
-        doc = {
-            "format": "hpd_rearrange.eval_result", "version": 1, "name": name,
-            "created": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "wall_s": round(time.perf_counter() - t_start, 1),
-            "policy": {"kind": cfg.policy, "checkpoint": ckpt_desc},
-            "config": {"splits": cfg.splits, "seeds": seeds, "episodes_limit": cfg.episodes_limit, "horizon": horizon,
-                       "grasp_mode": cfg.grasp_mode, "obs_mode": obs_mode, "camera_size": camera_size,
-                       "workers": cfg.workers, "video": cfg.video, "eval_config": asdict(cfg)},
-            "run": run_kind(cfg.splits, split_block, cfg.episodes_limit, seeds, horizon),
-            "splits": split_block,
-            "code": code_version(),
-            "summary": aggregate(records, tuple(cfg.splits), tuple(seeds)),
-            "episodes": [r.to_dict() for r in records],
-            "videos": videos,
-        }
-        validate_result(doc)
+        policy = {"kind": cfg.policy, "checkpoint": ckpt_desc,
+                  **({"source_sha256": oracle_source_sha256()} if cfg.policy == "oracle" else {})}
+        config = {"splits": cfg.splits, "seeds": seeds, "episodes_limit": cfg.episodes_limit, "horizon": horizon,
+                  "grasp_mode": cfg.grasp_mode, "obs_mode": obs_mode, "camera_size": camera_size,
+                  "workers": cfg.workers, "video": cfg.video, "eval_config": asdict(cfg)}
+        doc = build_result(name, policy, config, split_block, records, time.perf_counter() - t_start, videos)
         write_result(out_dir, doc)
         if tmp_videos is not None:
             final = out_dir / "videos"

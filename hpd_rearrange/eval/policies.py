@@ -148,7 +148,7 @@ class CheckpointPolicy:
         net = RecurrentActorCritic(cfg, obs_space, action_dim, len(TASK_NAMES))
         check_architecture(self.path, arch, net.signature())
         load_weights(self.path, net, _field(self.path, ckpt, "model"))
-        self.net = net.eval()
+        self.net = net.eval().requires_grad_(False)
         self.layout = layout
         self.keys = (*layout.image_keys, *layout.state_keys)
         self.task = torch.tensor([MAIN_TASK])
@@ -172,7 +172,7 @@ class CheckpointPolicy:
             raise CheckpointError(f"{self.path}: architecture fields 'hidden' / 'log_std' are {hidden!r} / {log_std!r}")
         actor = SquashedGaussianActor(env_spec["obs_dim"], action_dim, hidden, *log_std)
         load_weights(self.path, actor, _field(self.path, ckpt, "agent", "actor"))
-        self.actor = actor.eval()
+        self.actor = actor.eval().requires_grad_(False)
         self.keys = tuple(env_keys)
         self.reset()
 

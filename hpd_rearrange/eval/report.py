@@ -21,6 +21,8 @@ episode records, so a table can only be built from a consistent result.
 
 from __future__ import annotations
 
+import datetime as dt
+import hashlib
 import json
 import math
 import subprocess
@@ -60,8 +62,16 @@ def code_version() -> dict:
             "package_version": __version__}
 
 
-def run_kind(splits: list[str], split_info: dict, episodes_limit: int | None, seeds: list[int],
-             horizon: int) -> dict:
+def oracle_source_sha256() -> str:
+    """SHA-256 over the oracle package's source files: an oracle result is only current for this code."""
+    root = Path(__file__).resolve().parents[1] / "oracle"
+    h = hashlib.sha256()
+    for p in sorted(root.glob("*.py")):
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def run_kind(splits: list[str], split_info: dict, seeds: list[int], horizon: int) -> dict:
     reduced = []
     for name in ("easy", "hard"):
         if name not in splits:
@@ -74,6 +84,27 @@ def run_kind(splits: list[str], split_info: dict, episodes_limit: int | None, se
     if horizon != STANDARD_HORIZON:
         reduced.append(f"horizon {horizon} steps (standard: {STANDARD_HORIZON})")
     return {"standard": not reduced, "reduced": reduced}
+
+
+def build_result(name: str, policy: dict, config: dict, splits: dict, records: list[EpisodeRecord],
+                 wall_s: float, videos: list[dict] | None = None, created: str | None = None) -> dict:
+    """The result document of an evaluation (see the module docstring), validated.
+
+    `config` needs at least splits (in table order), seeds and horizon; `splits` maps each split to
+    its `SplitInfo.to_dict()` plus `evaluated` (how many of its episodes were run).
+    """
+    seeds, split_names = list(config["seeds"]), list(config["splits"])
+    doc = {
+        "format": RESULT_FORMAT, "version": RESULT_VERSION, "name": name,
+        "created": created or dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "wall_s": round(float(wall_s), 1), "policy": policy, "config": config,
+        "run": run_kind(split_names, splits, seeds, int(config["horizon"])),
+        "splits": splits, "code": code_version(),
+        "summary": aggregate(records, tuple(split_names), tuple(seeds)),
+        "episodes": [r.to_dict() for r in records], "videos": videos or [],
+    }
+    validate_result(doc)
+    return doc
 
 
 # ------------------------------------------------------------------------------------ schema
@@ -170,7 +201,7 @@ def describe_run(doc: dict) -> str:
     cfg, run = doc["config"], doc["run"]
     n = ", ".join(f"{s} {doc['splits'][s]['evaluated']}/{doc['splits'][s]['num_episodes']}" for s in cfg["splits"])
     seeds = ",".join(str(s) for s in cfg["seeds"])
-    kind = "standard" if run["standard"] else "reduced"
+    kind = "standard" if run["standard"] else f"reduced ({'; '.join(run['reduced'])})"
     return f"{kind}: {n} episodes × seeds {seeds}, horizon {cfg['horizon']}"
 
 
