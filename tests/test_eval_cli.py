@@ -92,6 +92,17 @@ def test_random_policy_tiny_run_writes_the_table_and_a_valid_json(root, tmp_path
 
 
 @pytest.mark.sim
+def test_oracle_runs_through_its_reset_act_interface(root, tmp_path, capsys):
+    pytest.importorskip("hpd_rearrange.oracle.expert")
+    out = tmp_path / "out"
+    assert main(["--policy", "oracle", "--splits", "hard", *TINY_RUN, "--out", str(out)]) == 0, capsys.readouterr().err
+    doc = read_result(out / "results.json")
+    assert doc["policy"]["kind"] == "oracle" and doc["policy"]["source_sha256"] == oracle_source_sha256()
+    (ep,) = doc["episodes"]
+    assert ep["split"] == "hard" and ep["steps"] == 4 and "failure" in ep
+
+
+@pytest.mark.sim
 @pytest.mark.slow
 def test_two_workers_give_the_in_process_results(root, tmp_path):
     from hpd_rearrange.eval.policies import PolicySpec
