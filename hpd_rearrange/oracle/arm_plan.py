@@ -81,12 +81,12 @@ class ArmPlanner:
         return torch.cat(pts)
 
     def solve(self, target: torch.Tensor, q: torch.Tensor, q_nominal: torch.Tensor | None = None,
-              iters: int = 80, tol: float = 0.004, null_gain: float = 0.2):
+              iters: int = 40, tol: float = 0.004, null_gain: float = 0.2, null_iters: int = 6):
         """Position IK from `q` (1, 7) to `target` (3,), base frame, pulled toward `q_nominal`."""
         ik = self.ik
         q = q.clone().float()
         lam2 = ik.damping ** 2
-        for _ in range(iters):
+        for it in range(iters):
             full = ik._full(q)
             err = target[None] - ik.chain.forward_kinematics(full).get_matrix()[:, :3, 3]
             if float(err.norm()) < tol:
@@ -94,7 +94,9 @@ class ArmPlanner:
             jac = ik.chain.jacobian(full)[:, :3, ik._arm_cols]
             jinv = jac.transpose(1, 2) @ torch.linalg.inv(jac @ jac.transpose(1, 2) + lam2 * torch.eye(3))
             dq = (jinv @ err[..., None])[..., 0]
-            if q_nominal is not None:
+            # The posture term shapes the solution in the first iterations; the rest only close the
+            # error (with damping, the null-space projection is approximate and would leave a residual).
+            if q_nominal is not None and it < null_iters:
                 null = torch.eye(7) - jinv @ jac
                 dq = dq + (null @ (null_gain * (q_nominal - q))[..., None])[..., 0]
             q = torch.clamp(q + dq.clamp(-0.3, 0.3), ik.lower, ik.upper)

@@ -1,0 +1,71 @@
+"""The oracle expert: its arm planner's pieces, and whole episodes solved through the action interface."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hpd_rearrange.oracle.arm_ik import ArmIK, joint_step_action
+from hpd_rearrange.oracle.arm_plan import ArmPlanner, scene_boxes
+from hpd_rearrange.scenes.store import SceneStore
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return ArmPlanner(ArmIK())
+
+
+def test_ik_reaches_a_point_and_actions_are_bounded(planner):
+    q0 = torch.tensor([[0.0, -0.9, 0.0, 1.4, 0.0, 1.0, 0.0]])
+    target = torch.tensor([0.6, 0.1, 0.9])
+    q, res = planner.solve(target, q0, q0)
+    assert res < 0.005
+    assert torch.allclose(planner.ik.forward(q)[0], target, atol=0.005)
+    a = joint_step_action(q0, q)
+    assert a.abs().max() <= 1.0
+
+
+def test_collision_check_sees_a_box_in_the_arms_way(planner):
+    q = torch.tensor([[0.0, -0.9, 0.0, 1.4, 0.0, 1.0, 0.0]])
+    pts = planner.arm_points(q).numpy()
+    centre = pts[len(pts) // 2]
+    box = np.array([[*(centre - 0.02), *(centre + 0.02)]], dtype=np.float32)
+    assert planner.collisions(q, (0.0, 0.0, 0.0), box) > 0
+    far = box + np.array([5.0, 5.0, 0.0, 5.0, 5.0, 0.0], dtype=np.float32)
+    assert planner.collisions(q, (0.0, 0.0, 0.0), far) == 0
+    # The same box in a rotated base frame: rotating the base by 90° moves the arm away from it.
+    assert planner.collisions(q, (0.0, 0.0, np.pi / 2), box) == 0
+
+
+def test_scene_boxes_cover_walls_and_open_drawers():
+    spec = SceneStore().get("val_0002")
+    closed = scene_boxes(spec)
+    rec = next(r for r in spec.receptacles if r.kind == "drawer_cabinet")
+    lk = rec.links[0]
+    opened = scene_boxes(spec, {(rec.id, lk.name): lk.joint.limits[1]})
+    assert len(closed) == len(opened) == len(spec.walls) + sum(len(r.parts) + sum(len(k.parts) for k in r.links)
+                                                               for r in spec.receptacles)
+    moved = np.abs(opened - closed).max(axis=1) > 1e-6
+    assert moved.sum() == len(lk.parts)  # exactly the opened drawer's boxes moved
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("split,index", [("easy", 0), ("hard", 2)])
+def test_oracle_solves_episodes_through_actions(split, index):
+    """easy_00000 (counter → drawer-cabinet top) and hard_00002 (object inside a drawer)."""
+    from hpd_rearrange.envs import make_env
+    from hpd_rearrange.oracle.certify import run_episode
+    from hpd_rearrange.oracle.expert import OracleExpert
+
+    env = make_env("main", episodes=split)
+    result = run_episode(env, OracleExpert(env), index)
+    env.close()
+    assert result["solved"], result
+    assert result["steps"] <= 1500
+    assert result["stages"]["picked"] and result["stages"]["placed"]
+    if split == "hard":
+        assert result["stages"]["opened"]
+    json.dumps(result)  # the certification record is plain JSON
