@@ -334,7 +334,7 @@ def run_fidelity(steps: int, out_dir: Path, episodes=(0, 1)) -> dict:
         result[cam] = {"scene_pixels": total, "agree_fraction": good / max(total, 1),
                        "robot_pixels_ref": robot_ref / pixels, "robot_pixels_ours": robot_ours / pixels,
                        "robot_silhouette_changed": robot_changed / pixels,
-                       "robot_agree_fraction": robot_good / max(robot_both, 1)}
+                       "robot_agree_fraction": robot_good / robot_both if robot_both else None}
     tot = sum(result[c]["scene_pixels"] for c in ("head", "arm"))
     result["agree_fraction"] = sum(result[c]["agree_fraction"] * result[c]["scene_pixels"] for c in ("head", "arm")) / max(tot, 1)
     result["png"] = str(_fidelity_png(frames_ours, frames_ref, out_dir / "fidelity.png"))
@@ -434,6 +434,10 @@ def _summarise(rows: list[dict]) -> dict:
     return met
 
 
+def _pct(x) -> str:
+    return "–" if x is None else f"{x * 100:.1f}%"
+
+
 def format_table(rows: list[dict], goals: dict) -> str:
     lines = ["| row | steps | resets | steps/s | ms/step | × stock | time × floor | peak RSS (MB) |",
              "|---|---|---|---|---|---|---|---|"]
@@ -452,8 +456,8 @@ def format_table(rows: list[dict], goals: dict) -> str:
                      f"(head {fid['head']['agree_fraction'] * 100:.2f}%, arm {fid['arm']['agree_fraction'] * 100:.2f}%); "
                      f"robot silhouette changed on {fid['head']['robot_silhouette_changed'] * 100:.2f}% (head) / "
                      f"{fid['arm']['robot_silhouette_changed'] * 100:.2f}% (arm) of all pixels; robot pixels within "
-                     f"tolerance where both see it {fid['head']['robot_agree_fraction'] * 100:.1f}% (head) / "
-                     f"{fid['arm']['robot_agree_fraction'] * 100:.1f}% (arm); "
+                     f"tolerance where both see it {_pct(fid['head']['robot_agree_fraction'])} (head) / "
+                     f"{_pct(fid['arm']['robot_agree_fraction'])} (arm); "
                      f"max qpos gap {fid['max_qpos_gap']:.2e}")
     ours = next((r for r in rows if r["row"] == "ours"), None)
     if ours and "profile_ms_per_step" in ours:

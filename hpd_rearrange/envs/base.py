@@ -110,14 +110,22 @@ def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
-def rotation_matrices(q: torch.Tensor) -> torch.Tensor:
-    """(N, 3, 3) rotation matrices of (N, 4) unit wxyz quaternions."""
-    w, x, y, z = q.unbind(-1)
-    return torch.stack([
+def _rotation_entries(w, x, y, z, stack):
+    return stack([
         1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+    ])
+
+
+def rotation_matrices(q: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3) rotation matrices of (N, 4) unit wxyz quaternions."""
+    if q.device.type == "cpu" and not q.requires_grad:
+        # A few quaternions: numpy's per-op cost is a fraction of torch's (two dozen ops per call).
+        qn = q.detach().numpy().reshape(-1, 4)
+        m = _rotation_entries(*qn.T, stack=lambda e: np.stack(e, axis=-1))
+        return torch.from_numpy(np.ascontiguousarray(m, dtype=np.float32)).reshape(*q.shape[:-1], 3, 3)
+    return _rotation_entries(*q.unbind(-1), stack=lambda e: torch.stack(e, dim=-1)).reshape(*q.shape[:-1], 3, 3)
 
 
 def to_frame(frame: Pose, points: torch.Tensor) -> torch.Tensor:
@@ -547,15 +555,15 @@ class RearrangeEnv(BaseEnv):
 
     def _state(self) -> dict:
         base = self.agent.base_link.pose
-        tcp = self.agent.tcp.pose.p
+        tcp = self.agent.tcp.pose
         obj = self.target.pose.p
         holding_any, holding_target, holding_handle = self._holding()
         yaw = yaw_of(base.q)
         to_obj = obj[:, :2] - base.p[:, :2]
         to_goal = self.goal_pos[:, :2] - base.p[:, :2]
-        s = dict(base_pose=base, base_xy=base.p[:, :2], base_yaw=yaw, tcp=tcp, obj=obj,
+        s = dict(base_pose=base, base_xy=base.p[:, :2], base_yaw=yaw, tcp=tcp.p, tcp_pose=tcp, obj=obj,
                  holding_any=holding_any, holding_target=holding_target, holding_handle=holding_handle,
-                 d_ee_obj=torch.linalg.norm(tcp - obj, dim=-1), d_obj_goal=torch.linalg.norm(obj - self.goal_pos, dim=-1),
+                 d_ee_obj=torch.linalg.norm(tcp.p - obj, dim=-1), d_obj_goal=torch.linalg.norm(obj - self.goal_pos, dim=-1),
                  base_obj=torch.linalg.norm(to_obj, dim=-1), base_goal=torch.linalg.norm(to_goal, dim=-1),
                  heading_obj=wrap_angle(torch.atan2(to_obj[:, 1], to_obj[:, 0]) - yaw),
                  heading_goal=wrap_angle(torch.atan2(to_goal[:, 1], to_goal[:, 0]) - yaw),
@@ -609,7 +617,7 @@ class RearrangeEnv(BaseEnv):
             info = self.get_info()
         s = self._last_state
         base = s["base_pose"]
-        ee = self.agent.tcp.pose
+        ee = s["tcp_pose"]  # nothing moves between evaluate() and here
         q = self.agent.robot.get_qpos()
         task = torch.zeros((self.num_envs, len(TASK_NAMES)), dtype=torch.float32, device=self.device)
         task[:, self.task_index] = 1.0

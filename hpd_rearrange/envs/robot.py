@@ -143,6 +143,73 @@ class FetchHPD(Fetch):
                          **extra),
         ]
 
+    def set_action(self, action):
+        fast = self._cpu_controls()
+        if fast is None:
+            return super().set_action(action)
+        fast(action)
+
+    def before_simulation_step(self):
+        # ManiSkill's controllers only act here when they interpolate targets, which the CPU
+        # fast path (checked in `_cpu_controls`) rules out.
+        if self._cpu_controls() is None:
+            super().before_simulation_step()
+
+    def _cpu_controls(self):
+        """ManiSkill's controllers' arithmetic for one CPU scene, written straight to the PhysX drives.
+
+        The generic path (`CombinedController`, four controllers, ManiSkill joint wrappers and
+        torch round trips for 12 joints) costs about as much as the physics of a control step;
+        this one computes the same float32 targets (same operations, same order) with numpy.
+        Any other set-up (GPU, batched scenes, another control mode) uses ManiSkill's path.
+        """
+        if getattr(self, "_cpu_controls_fn", False) is not False:
+            return self._cpu_controls_fn
+        self._cpu_controls_fn = None
+        if self.scene.gpu_sim_enabled or self.scene.num_envs != 1 or self.control_mode != "pd_joint_delta_pos":
+            return None
+        ctrls = self.controller.controllers
+        arm, base, grip = ctrls["arm"], ctrls["base"], ctrls["gripper"]
+        if (arm.config.interpolate or not arm.config.use_delta or arm.config.use_target or grip.config.use_delta
+                or grip.config.interpolate or bool((grip._multiplier != 1).any()) or bool((grip._offset != 0).any())):
+            return None
+        px = self.robot._objs[0]
+        ranges = {k: (np.asarray(c.action_space_low.numpy(), np.float32).reshape(-1),
+                      np.asarray(c.action_space_high.numpy(), np.float32).reshape(-1))
+                  for k, c in (("arm", arm), ("base", base), ("gripper", grip))}
+        spans = {k: (np.float32(0.5) * (hi + lo), np.float32(0.5) * (hi - lo)) for k, (lo, hi) in ranges.items()}
+        arm_idx = arm.active_joint_indices.numpy()
+        arm_joints = [j._objs[0] for j in arm.joints]
+        base_joints = [j._objs[0] for j in base.joints]
+        yaw_idx = int(base.active_joint_indices[2])
+        grip_joints = [j._objs[0] for j in grip.joints]
+        mapping = self.controller.action_mapping
+
+        def scaled(key, a):
+            mid, half = spans[key]
+            return mid + half * np.clip(a, -1.0, 1.0)
+
+        def apply(action):
+            a = action.numpy().reshape(-1) if isinstance(action, torch.Tensor) else np.asarray(action, np.float32).reshape(-1)
+            q = px.get_qpos()
+            s, e = mapping["arm"]
+            targets = q[arm_idx] + scaled("arm", a[s:e])
+            for j, t in zip(arm_joints, targets, strict=True):
+                j.drive_target = t.reshape(1)
+            s, e = mapping["base"]
+            b = scaled("base", a[s:e])
+            yaw = torch.from_numpy(q[yaw_idx:yaw_idx + 1])
+            vel = (np.float32(torch.cos(yaw).item()) * b[0], np.float32(torch.sin(yaw).item()) * b[0], b[1])
+            for j, v in zip(base_joints, vel, strict=True):
+                j.drive_velocity_target = np.array([v], np.float32)
+            s, e = mapping["gripper"]
+            g = scaled("gripper", a[s:e])
+            for j in grip_joints:  # mimic joint: multiplier 1, offset 0 (checked above)
+                j.drive_target = g.reshape(1)
+
+        self._cpu_controls_fn = apply
+        return apply
+
     @property
     def _controller_configs(self):
         arm = PDJointPosControllerConfig(list(ARM_JOINTS), -ARM_DELTA, ARM_DELTA, self.arm_stiffness, self.arm_damping,
