@@ -6,6 +6,10 @@ env:
   difficulty: easy
   tasks: {main: 4, navigate: 2, pick: 2, place: 2, open: 2}
 policy:
+  # An unsquashed mean: with tanh the toy's grasp dimension saturates at +1 (grasping pays in
+  # three tasks) and place can no longer release (measured: place success 0.49 → 0 by 180k steps
+  # with tanh, ~0.25 kept without).
+  mean_activation: none
   hidden_size: 128
   num_layers: 1
   state_mlp: [128, 128]

@@ -54,6 +54,8 @@ class PolicyConfig:
     min_log_std: float = -5.0
     max_log_std: float = 2.0
     # Action mean squashed by tanh into the action box [-1, 1] (Habitat's action_activation).
+    # "none" leaves it unbounded (the env clips the sample): a dimension whose mean saturates at
+    # ±1 under tanh gets almost no gradient back, which the toy env's grasp dimension showed.
     mean_activation: str = "tanh"  # "tanh" | "none"
 
     # Fields that only set initial values: a checkpoint's weights mean the same whatever they were.
