@@ -1,5 +1,8 @@
 """The throughput benchmark runs and writes its table and JSON; timings are never asserted.
 
+Also: the fast paths it measures (simplified meshes, CPU controllers, depth read) match the
+generic ones.
+
 The run below is one row (`ours`, which also times the raw floor) at a few steps, so the test stays
 short; the summary and the table are checked on synthetic rows covering every configuration.
 """
@@ -9,7 +12,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hpd_rearrange.bench import GOALS, _summarise, format_table
@@ -58,3 +64,77 @@ def test_summary_and_table_cover_every_goal():
     assert "| ours | 100 | 1 | 200.0 | 5.00 | 10.0 | 2.00 | 900 |" in table
     assert "| vec-state-2w | 100 | 0 | 190.0 |" in table
     assert "Depth fidelity (4 frames" in table and "| time_vs_floor | 2.000 | ≤ 1.5 | NO |" in table
+
+
+# ----------------------------------------------------------------------------------------------
+# The fast paths the benchmark measures give what the generic ManiSkill paths give.
+
+
+def test_simplified_render_meshes_are_generated_within_budget(tmp_path, monkeypatch):
+    import trimesh
+
+    from hpd_rearrange.envs.render_assets import fetch_render_urdf
+
+    monkeypatch.setenv("HPD_RENDER_CACHE", str(tmp_path))
+    urdf = Path(fetch_render_urdf("decimated", 200))
+    assert urdf.exists() and urdf.with_suffix(".srdf").exists()  # the self-collision filter travels along
+    assert fetch_render_urdf("decimated", 200) == str(urdf)  # cached: the second call generates nothing
+    root = ET.parse(urdf).getroot()
+    visuals = [m.get("filename") for m in root.iter("mesh") if m.get("filename").startswith("meshes/")]
+    collisions = [m.get("filename") for m in root.findall(".//collision/geometry/mesh")]
+    assert visuals and collisions
+    faces = [len(trimesh.load(urdf.parent / name, force="mesh", process=False).faces) for name in visuals]
+    # The budget is a target: a mesh whose decimation stalls may end a little above it.
+    assert max(faces) <= 3 * 200 and sum(faces) < 128_000 / 15  # Fetch's full visual meshes: ~128k faces
+    for name in collisions:  # physics keeps ManiSkill's own collision meshes
+        assert Path(name).is_absolute() and Path(name).exists()
+    assert not list(tmp_path.glob("*.tmp*"))  # the temporary folder was renamed into place
+
+
+@pytest.mark.sim
+def test_cpu_controller_fast_path_sets_maniskill_drive_targets():
+    import torch
+
+    from hpd_rearrange.envs import make_env
+    from hpd_rearrange.envs.robot import Fetch
+
+    env = make_env("main", episodes="easy", obs_mode="state")
+    env.reset(seed=0)
+    agent = env.unwrapped.agent
+    assert agent._cpu_controls() is not None
+    joints = agent.robot._objs[0].get_active_joints()
+
+    def targets():
+        return np.array([[j.drive_target[0], j.drive_velocity_target[0]] for j in joints])
+
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        env.step(rng.uniform(-1, 1, 10).astype(np.float32))
+        a = torch.from_numpy(rng.uniform(-1.2, 1.2, (1, 10)).astype(np.float32))
+        agent.set_action(a)
+        fast = targets()
+        Fetch.set_action(agent, a)  # ManiSkill's controllers
+        assert np.array_equal(fast, targets())
+    env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.render
+def test_depth_fast_path_equals_maniskill_sensor_path():
+    import torch
+
+    from hpd_rearrange.envs import make_env
+    from hpd_rearrange.envs.robot import CAMERA_FAR, CAMERA_NEAR
+
+    env = make_env("main", episodes="easy", obs_mode="depth")
+    env.reset(seed=0)
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, *_ = env.step(rng.uniform(-1, 1, 10).astype(np.float32))
+    images = u._get_obs_sensor_data()  # ManiSkill's generic sensor path on the same state
+    for key, cam in (("head_depth", "fetch_head"), ("arm_depth", "fetch_hand")):
+        d = images[cam]["depth"].float() / 1000.0
+        d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
+        assert np.array_equal(obs[key], d.permute(0, 3, 1, 2)[0].numpy())
+    env.close()

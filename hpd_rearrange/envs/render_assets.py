@@ -3,7 +3,9 @@
 On the CPU renderer (Mesa lavapipe) the cost of a depth frame grows with the triangle count, and
 ManiSkill's Fetch draws ~128,000 triangles, almost all of the scene (the apartments are boxes).
 `fetch_render_urdf("decimated", max_faces)` writes a copy of Fetch's URDF whose `<visual>` meshes
-are quadric decimations (trimesh + fast-simplification) with at most `max_faces` faces each;
+are quadric decimations (trimesh + fast-simplification) aiming at `max_faces` faces each (where the
+decimation stalls, vertex clustering on 5 mm–2 cm grids comes first and the first result within
+the budget, else the last, is kept: at 300, every mesh but the base's 522 faces is within it);
 `<collision>` elements keep pointing at the original files, so physics is unchanged. The SRDF
 (self-collision filter) is copied beside it under the same name: SAPIEN's URDF loader picks it up
 by that name, and a Fetch without it drifts sideways when driving.
