@@ -19,6 +19,10 @@ images are compared on the pixels where the reference sees scene geometry other 
 and the change of the robot's own silhouette is reported. A PNG of both (and their difference) is
 written beside the JSON.
 
+CPU ms/step is the CPU time of the row's processes (all threads, lavapipe's included) per step:
+less sensitive than wall time to other jobs on the machine, which the load averages before and
+after the run (in the JSON and below the table) tell about.
+
 The table (Markdown) is printed and written with the JSON to `--out` (default `runs/bench`). Ratios
 are computed only within this run. Options: `--steps` (single-env steps per row; vector rows use
 steps/5 vector steps of 6 instances), `--only` (a subset of rows), `--out`.
@@ -57,6 +61,15 @@ def _peak_rss_mb(pid: int | None = None) -> float:
     except OSError:
         pass
     return 0.0
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (all its threads)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _actions(n: int, seed: int = 0, num_envs: int | None = None) -> np.ndarray:
@@ -142,12 +155,12 @@ def run_stock(steps: int) -> dict:
     acts = np.random.default_rng(0).uniform(-1, 1, (steps + 3, dim)).astype(np.float32)
     for a in acts[:3]:  # warm-up: shader compilation and first allocations
         env.step(a)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in acts[3:]:
         env.step(a)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     env.close()
-    return {"row": "stock", "steps": steps, "seconds": dt, "peak_rss_mb": _peak_rss_mb()}
+    return {"row": "stock", "steps": steps, "seconds": dt, "cpu_seconds": cpu, "peak_rss_mb": _peak_rss_mb()}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,22 +230,24 @@ def run_ours(steps: int) -> list[dict]:
     acts = _actions(steps + 3 + 100, seed=1)
     _step_ours(env, acts[:3])
     _raw_floor_loop(u, 3)
-    t_ours = t_floor = 0.0
+    t_ours = t_floor = c_ours = c_floor = 0.0
     resets = 0
     chunks = np.array_split(np.arange(steps), ROUNDS)
     for c in chunks:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         resets += _step_ours(env, acts[3 + c])
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         _raw_floor_loop(u, len(c))
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         t_ours += t1 - t0
         t_floor += t2 - t1
+        c_ours += c1 - c0
+        c_floor += c2 - c1
     profile = _profile_ours(env, acts[steps + 3:])
     rss = _peak_rss_mb()
     env.close()
-    return [{"row": "floor", "steps": steps, "seconds": t_floor, "peak_rss_mb": rss},
-            {"row": "ours", "steps": steps, "seconds": t_ours, "resets": resets, "peak_rss_mb": rss,
+    return [{"row": "floor", "steps": steps, "seconds": t_floor, "cpu_seconds": c_floor, "peak_rss_mb": rss},
+            {"row": "ours", "steps": steps, "seconds": t_ours, "cpu_seconds": c_ours, "resets": resets, "peak_rss_mb": rss,
              "profile_ms_per_step": profile}]
 
 
@@ -240,11 +255,12 @@ def run_ours_state(steps: int) -> dict:
     env = _make_ours("state")
     acts = _actions(steps + 3, seed=1)
     _step_ours(env, acts[:3])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     resets = _step_ours(env, acts[3:])
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     env.close()
-    return {"row": "ours-state", "steps": steps, "seconds": dt, "resets": resets, "peak_rss_mb": _peak_rss_mb()}
+    return {"row": "ours-state", "steps": steps, "seconds": dt, "cpu_seconds": cpu, "resets": resets,
+            "peak_rss_mb": _peak_rss_mb()}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -262,17 +278,19 @@ def run_vector(obs_mode: str, workers: int, vec_steps: int) -> dict:
     acts = torch.from_numpy(_actions(vec_steps + 3, seed=2, num_envs=venv.num_envs))
     for a in acts[:3]:
         venv.step(a)
+    pids = [r.proc.pid for r in venv._remotes]
     resets = 0
-    t0 = time.perf_counter()
+    t0, c0, w0 = time.perf_counter(), time.process_time(), sum(_cpu_seconds(p) for p in pids)
     for a in acts[3:]:
         _, _, term, trunc, _ = venv.step(a)
         resets += int((term | trunc).sum())
     dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0 + sum(_cpu_seconds(p) for p in pids) - w0
     rss = _peak_rss_mb() + sum(_peak_rss_mb(r.proc.pid) for r in venv._remotes)
     n = venv.num_envs
     venv.close()
     return {"row": f"vec-{obs_mode}-{workers}w", "steps": vec_steps * n, "vector_steps": vec_steps, "num_envs": n,
-            "workers": workers, "seconds": dt, "resets": resets, "peak_rss_mb": rss}
+            "workers": workers, "seconds": dt, "cpu_seconds": cpu, "resets": resets, "peak_rss_mb": rss}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -409,6 +427,8 @@ def _summarise(rows: list[dict]) -> dict:
         if "seconds" in r:
             r["steps_per_s"] = r["steps"] / r["seconds"]
             r["ms_per_step"] = 1000.0 * r["seconds"] / r["steps"]
+            if "cpu_seconds" in r:
+                r["cpu_ms_per_step"] = 1000.0 * r["cpu_seconds"] / r["steps"]
     stock = by.get("stock", {}).get("steps_per_s")
     floor = by.get("floor", {}).get("ms_per_step")
     for r in rows:
@@ -439,14 +459,16 @@ def _pct(x) -> str:
 
 
 def format_table(rows: list[dict], goals: dict) -> str:
-    lines = ["| row | steps | resets | steps/s | ms/step | × stock | time × floor | peak RSS (MB) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| row | steps | resets | steps/s | ms/step | CPU ms/step | × stock | time × floor | peak RSS (MB) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "steps_per_s" not in r:
             continue
         xs = f"{r['x_stock']:.1f}" if r.get("x_stock") else "–"
         xf = f"{r['x_floor_time']:.2f}" if r.get("x_floor_time") else "–"
-        lines.append(f"| {r['row']} | {r['steps']} | {r.get('resets', 0)} | {r['steps_per_s']:.1f} | {r['ms_per_step']:.2f} | {xs} | {xf} | "
+        cpu = f"{r['cpu_ms_per_step']:.2f}" if "cpu_ms_per_step" in r else "–"
+        lines.append(f"| {r['row']} | {r['steps']} | {r.get('resets', 0)} | {r['steps_per_s']:.1f} | {r['ms_per_step']:.2f} | "
+                     f"{cpu} | {xs} | {xf} | "
                      f"{r['peak_rss_mb']:.0f} |")
     fid = next((r for r in rows if r["row"] == "fidelity"), None)
     if fid:

@@ -35,7 +35,8 @@ def test_bench_runs_and_writes_its_fields(tmp_path):
     rows = {r["row"]: r for r in result["rows"]}
     assert set(rows) == {"floor", "ours"}
     for r in rows.values():
-        assert {"steps", "seconds", "steps_per_s", "ms_per_step", "x_stock", "x_floor_time", "peak_rss_mb"} <= set(r)
+        assert {"steps", "seconds", "steps_per_s", "ms_per_step", "cpu_ms_per_step", "x_stock", "x_floor_time",
+                "peak_rss_mb"} <= set(r)
         assert r["steps"] == 6 and r["steps_per_s"] > 0 and r["peak_rss_mb"] > 0
     assert rows["floor"]["x_floor_time"] == pytest.approx(1.0)
     assert {"physics", "render_wait", "render_submit", "python"} <= set(rows["ours"]["profile_ms_per_step"])
@@ -61,7 +62,7 @@ def test_summary_and_table_cover_every_goal():
     assert goals["vec_state_2w_vs_1w"]["met"] and not goals["vec_depth_2w_vs_1w"]["met"]
     assert goals["fidelity_fraction"]["target"] == GOALS["fidelity_fraction"] and goals["fidelity_fraction"]["met"]
     table = format_table(rows, goals)
-    assert "| ours | 100 | 1 | 200.0 | 5.00 | 10.0 | 2.00 | 900 |" in table
+    assert "| ours | 100 | 1 | 200.0 | 5.00 | – | 10.0 | 2.00 | 900 |" in table
     assert "| vec-state-2w | 100 | 0 | 190.0 |" in table
     assert "Depth fidelity (4 frames" in table and "| time_vs_floor | 2.000 | ≤ 1.5 | NO |" in table
 

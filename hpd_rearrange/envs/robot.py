@@ -37,6 +37,7 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.fetch.fetch import Fetch
 from mani_skill.render.shaders import ShaderConfig
 from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs import Pose
 
 ROBOT_UID = "fetch_hpd"
@@ -142,6 +143,37 @@ class FetchHPD(Fetch):
                          height=size, fov=CAMERA_FOV, near=CAMERA_NEAR, far=CAMERA_FAR, entity_uid="gripper_link",
                          **extra),
         ]
+
+    def _load_articulation(self, initial_pose=None):
+        """Parse the URDF once per agent class, then build each scene's robot from that builder.
+
+        Every episode reset rebuilds the scene (`reconfiguration_freq=1`), and re-parsing Fetch's
+        URDF was about 40% of a reset's CPU time. The parsed builder keeps no scene state but its
+        `scene`, set anew before each build. One CPU scene only; anything else parses as ManiSkill does.
+        """
+        if self.scene.gpu_sim_enabled or self.scene.num_envs != 1 or self.build_separate or self.urdf_path is None:
+            return super()._load_articulation(initial_pose)
+        cls = type(self)
+        key = (str(self.urdf_path), repr(self.urdf_config), self.fix_root_link, self.load_multiple_collisions,
+               self.disable_self_collisions, self.uid)
+        cached = cls.__dict__.get("_parsed_builder")
+        if cached is None or cached[0] != key:
+            loader = self.scene.create_urdf_loader()
+            loader.name = self.uid
+            loader.fix_root_link = self.fix_root_link
+            loader.load_multiple_collisions_from_file = self.load_multiple_collisions
+            loader.disable_self_collisions = self.disable_self_collisions
+            if self.urdf_config is not None:
+                urdf_config = sapien_utils.parse_urdf_config(self.urdf_config)
+                sapien_utils.check_urdf_config(urdf_config)
+                sapien_utils.apply_urdf_config(loader, urdf_config)
+            cached = (key, loader.parse(str(self.urdf_path))["articulation_builders"][0])
+            cls._parsed_builder = cached
+        builder = cached[1]
+        builder.scene = self.scene
+        builder.initial_pose = initial_pose
+        self.robot = builder.build()
+        self.robot_link_names = [link.name for link in self.robot.get_links()]
 
     def set_action(self, action):
         fast = self._cpu_controls()
