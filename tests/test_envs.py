@@ -308,3 +308,29 @@ def test_vector_env_two_workers_matches_in_process():
     r2, o2 = run(2)
     assert torch.allclose(r0, r2)
     assert all(torch.equal(o0[k], o2[k]) for k in o0)
+
+
+def test_episode_truncates_at_its_horizon():
+    env = make_env("pick", episodes="easy", horizon=4)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(10, np.float32))[3] for _ in range(4)]
+    assert flags == [False, False, False, True]
+    env.close()
+    cfg = EnvConfig(episodes="easy", difficulty="easy", tasks={"main": 1, "pick": 1}, workers=0, max_episode_steps=3)
+    venv = make_vector_env(cfg)
+    venv.reset(seed=0)
+    truncs = [venv.step(torch.zeros(2, 10))[3].tolist() for _ in range(3)]
+    assert truncs == [[False, False], [False, False], [True, True]]
+    obs, r, term, trunc, info = venv.step(torch.zeros(2, 10))
+    assert info["episode_length"].tolist() == [0, 0]  # both restarted on the truncating step
+    venv.close()
+
+
+def test_envs_package_imports_without_the_simulator():
+    import subprocess
+    import sys
+
+    code = ("import sys; from hpd_rearrange.envs import EnvConfig, TASK_NAMES; "
+            "import hpd_rearrange.policy, hpd_rearrange.algos; "
+            "assert 'mani_skill' not in sys.modules and 'sapien' not in sys.modules, 'simulator imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -5,7 +5,8 @@ and wraps it so that it behaves as a plain `gymnasium.Env`: observations are dic
 float32 numpy arrays within `observation_space` (explicit bounds), actions are (10,) arrays in
 [-1, 1], `info` values are numpy. ManiSkill's `BaseEnv.reset` does not seed `gym.Env`'s own RNG;
 this wrapper does, so `gymnasium.utils.env_checker.check_env` passes. The time limit lives in the
-task (no ManiSkill `TimeLimitWrapper`, which breaks `close` under the checker).
+task: the env is used without ManiSkill's `TimeLimitWrapper` (it would replace the task's truncation
+with False, and it breaks `close` under the checker).
 """
 
 from __future__ import annotations
@@ -93,4 +94,7 @@ def make_env(task: str = "main", *, episodes: str = "train", difficulty: str | N
     env = gym.make(TASK_ENV_IDS[task], episodes=episodes, difficulty=difficulty, obs_mode=obs_mode,
                    grasp_mode=grasp_mode, camera_size=camera_size, horizon=horizon, episode_order=episode_order,
                    render_mode=render_mode, sim_backend="physx_cpu", render_backend="cpu", **kwargs)
-    return HPDGymEnv(env)
+    # The raw task, without the wrappers gym.make adds: ManiSkill's registration wraps every env in
+    # a TimeLimitWrapper that, with no max_episode_steps, overwrites the task's own truncation
+    # (at its horizon) with False.
+    return HPDGymEnv(env.unwrapped)
