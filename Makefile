@@ -3,17 +3,16 @@
 #
 #   make setup   virtualenv + package + CPU Vulkan driver + render smoke check
 #   make test    set-up, then the test suite (PYTEST_ARGS="-k foo -x" to pass options)
-#   make train   set-up, then the episode datasets (the trainer does not exist yet)
+#   make train   set-up, then the default training run (TRAIN_ARGS="--config ssd_easy" for others)
 #   make lint    ruff on hpd_rearrange and tests
 #   make clean   stamps and caches (never runs/)
 
 PYTHON ?= python3
 VENV ?= .venv
 PYTEST_ARGS ?=
-RUN_DIR ?= runs/default
+TRAIN_ARGS ?=
 
 PY := $(VENV)/bin/python
-EPISODES := $(RUN_DIR)/episodes
 # Exit code of `python -m hpd_rearrange.render_check` when this machine cannot render.
 NO_RENDER := 3
 
@@ -46,13 +45,9 @@ $(VENV)/.vulkan-checked: scripts/ensure_cpu_vulkan.sh | $(PY)
 test: setup
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
-# train: for now the dataset generation end to end, since the trainer does not exist yet.
+# train: the trainer's embedded default (a CPU-sized SSD run in state mode); TRAIN_ARGS passes options.
 train: setup
-	@echo "make train: the trainer does not exist yet; generating and checking the episode datasets instead"
-	$(PY) -m hpd_rearrange.episodes generate --split easy --out $(EPISODES)/easy.json.gz
-	$(PY) -m hpd_rearrange.episodes generate --split hard --out $(EPISODES)/hard.json.gz
-	$(PY) -m hpd_rearrange.episodes stats $(EPISODES)/easy.json.gz
-	$(PY) -m hpd_rearrange.episodes stats $(EPISODES)/hard.json.gz
+	$(PY) -m hpd_rearrange.train $(TRAIN_ARGS)
 
 # lint: ruff (installed by the dev extra) on the package and the tests.
 lint: $(VENV)/.installed
