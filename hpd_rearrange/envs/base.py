@@ -333,7 +333,10 @@ class RearrangeEnv(BaseEnv):
     @property
     def _default_human_render_camera_configs(self):
         # Third-person view for videos: behind and above the robot, following it.
-        # Above wall height (2.5 m), so walls never hide the robot.
+        # Above wall height (2.5 m), so walls never hide the robot. Without a render mode
+        # (training) nothing can show it, and it would only cost time at every reset.
+        if self.render_mode is None:
+            return []
         pose = sapien_utils.look_at(eye=[-0.9, 0.0, 3.2], target=[0.7, 0.0, 0.4])
         return [CameraConfig("third_person", pose=pose, width=256, height=256, fov=1.2, near=0.05, far=30,
                              mount=self.agent.base_link)]
