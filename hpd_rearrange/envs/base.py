@@ -46,7 +46,7 @@ from mani_skill.utils.structs import Actor, Pose
 
 from ..episodes.schema import EPISODE_SPLITS, EpisodeSpec
 from ..episodes.store import load_episodes, split_path
-from ..scenes.builder import build_object, build_structure, joint_frame
+from ..scenes.builder import build_object, build_structure, joint_frame, link_motion
 from ..scenes.objects import OBJECT_KINDS
 from ..scenes.occupancy import OccupancyGrid
 from ..scenes.spec import Receptacle, SceneSpec, local_rect_aabb
@@ -157,17 +157,13 @@ def depth_from_position(position: np.ndarray) -> np.ndarray:
 def link_open_aabb(rec: Receptacle, link_name: str, q: float):
     """World AABB of a link's parts with its joint at q (an opened drawer or door as an obstacle)."""
     link = rec.link(link_name)
-    frame = joint_frame(link)
-    if link.joint.type == "prismatic":
-        motion = sapien.Pose([q, 0.0, 0.0])
-    else:
-        motion = sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])  # about the joint's +x
+    move = link_motion(link, q)
     xs, ys = [], []
     for part in link.parts:
         for sx in (-1, 1):
             for sy in (-1, 1):
                 corner = [part.center[0] + sx * part.half_size[0], part.center[1] + sy * part.half_size[1], part.center[2]]
-                p = (frame * motion * frame.inv() * sapien.Pose(corner)).p
+                p = (move * sapien.Pose(corner)).p
                 xs.append(p[0])
                 ys.append(p[1])
     return local_rect_aabb(rec.pose, (min(xs), min(ys), max(xs), max(ys)))

@@ -20,7 +20,6 @@ from .config import TASK_NAMES
 from .robot import ACTION_DIM, CAMERA_FAR, CAMERA_NEAR
 from .tasks import TASK_ENV_IDS
 
-
 POSITION_BOUND = 30.0  # metres
 
 

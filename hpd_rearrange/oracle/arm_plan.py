@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import sapien
 import torch
 
 from ..envs.robot import ARM_JOINTS
+from ..scenes.builder import link_motion
 from ..scenes.spec import SceneSpec
 from .arm_ik import ArmIK
 
@@ -32,11 +34,6 @@ def scene_boxes(spec: SceneSpec, open_links: dict | None = None) -> np.ndarray:
     `open_links` maps (receptacle id, link name) → joint position; those links' parts are placed
     at that opening (others closed).
     """
-    from ..envs.base import link_open_aabb  # noqa: F401  (same transform, per part below)
-    from ..scenes.builder import joint_frame
-
-    import sapien
-
     boxes = []
     for w in spec.walls:
         c, h = np.asarray(w.center), np.asarray(w.half_size)
@@ -46,11 +43,8 @@ def scene_boxes(spec: SceneSpec, open_links: dict | None = None) -> np.ndarray:
         rot = sapien.Pose([x, y, 0.0], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         parts = [(p, sapien.Pose()) for p in rec.parts]
         for lk in rec.links:
-            q = (open_links or {}).get((rec.id, lk.name), 0.0)
-            frame = joint_frame(lk)
-            motion = sapien.Pose([q, 0, 0]) if lk.joint.type == "prismatic" else \
-                sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])
-            parts += [(p, frame * motion * frame.inv()) for p in lk.parts]
+            move = link_motion(lk, (open_links or {}).get((rec.id, lk.name), 0.0))
+            parts += [(p, move) for p in lk.parts]
         for part, move in parts:
             corners = []
             for sx in (-1, 1):

@@ -105,6 +105,16 @@ def joint_frame(link: Link) -> sapien.Pose:
     return sapien.Pose(list(link.joint.origin), quat_from_x_to(link.joint.axis))
 
 
+def link_motion(link: Link, q: float) -> sapien.Pose:
+    """Rigid motion (receptacle frame) taking a link's parts from q = 0 to joint position q."""
+    frame = joint_frame(link)
+    if link.joint.type == "prismatic":
+        motion = sapien.Pose([q, 0.0, 0.0])
+    else:  # revolute, about the joint frame's +x
+        motion = sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])
+    return frame * motion * frame.inv()
+
+
 def _build_articulation(art_builder, name: str):
     """ManiSkill's builder takes a name; SAPIEN's has none, so name the result afterwards."""
     if "name" in inspect.signature(art_builder.build).parameters:
