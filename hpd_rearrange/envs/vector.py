@@ -3,7 +3,10 @@
 The mix is `EnvConfig.tasks` (instances per task); slots are ordered by task id (main first), and
 `task_index[k]` is slot k's task id. Returns batched torch tensors (see `make_vector_env`).
 
-CPU: the instances are split into `workers` contiguous groups, each stepped in its own process
+CPU: the instances are dealt round-robin into `workers` groups (slot k to worker k mod K), each
+stepped in its own process; dealt, not cut into contiguous runs, so that the short-horizon
+sub-skills, whose frequent resets (scene rebuilds) dominate a worker's time, spread over the
+workers instead of all landing on the last one, which every vector step waits for
 (multiprocessing `spawn` context: `fork` deadlocks SAPIEN's render workers); `workers=0` steps
 them all in this process. Episodes auto-reset on the same step: for a finished slot `obs` is the
 first observation of its next episode and `info["final_obs"]` holds the last one of the finished
@@ -175,9 +178,12 @@ class MultiTaskVecEnv:
         else:
             self._local = None
             ctx = mp.get_context("spawn")
-            chunks = np.array_split(np.arange(self.num_envs), min(cfg.workers, self.num_envs))
-            lp = lavapipe_threads(len(chunks))
-            self._remotes = [_Remote(ctx, [self.slots[k] for k in c], kwargs, lp) for c in chunks]
+            k_workers = min(cfg.workers, self.num_envs)
+            self._groups = [np.arange(w, self.num_envs, k_workers) for w in range(k_workers)]
+            # Results arrive worker by worker; this puts them back in slot order.
+            self._inverse = np.argsort(np.concatenate(self._groups), kind="stable")
+            lp = lavapipe_threads(k_workers)
+            self._remotes = [_Remote(ctx, [self.slots[k] for k in g], kwargs, lp) for g in self._groups]
             for r in self._remotes:
                 if r.result() != None:  # noqa: E711 - the "ready" message carries None
                     raise RuntimeError("environment worker sent an unexpected start-up message")
@@ -192,17 +198,21 @@ class MultiTaskVecEnv:
     def _split(self, x):
         if self._local is not None:
             return [x]
-        out, start = [], 0
-        for r in self._remotes:
-            out.append(x[start:start + r.n])
-            start += r.n
-        return out
+        if isinstance(x, list):
+            return [[x[k] for k in g] for g in self._groups]
+        return [x[g] for g in self._groups]
+
+    def _merge(self, parts):
+        """Per-worker results (arrays or dicts of arrays) → one, in slot order."""
+        if isinstance(parts[0], dict):
+            return {k: self._merge([p[k] for p in parts]) for k in parts[0]}
+        out = np.concatenate(parts)
+        return out if self._local is not None else out[self._inverse]
 
     def reset(self, seed: int | None = None) -> dict:
         seeds = [None if seed is None else seed + k for k in range(self.num_envs)]
         results = self._run("reset", self._split(seeds))
-        obs = _cat([r[0] for r in results])
-        return _torch(obs)
+        return _torch(self._merge([r[0] for r in results]))
 
     def step(self, action):
         action = torch.as_tensor(action, dtype=torch.float32).detach().cpu().numpy()
@@ -210,12 +220,7 @@ class MultiTaskVecEnv:
             raise ValueError(f"action must have shape ({self.num_envs}, {self.single_action_space.shape[0]}), "
                              f"got {action.shape}")
         results = self._run("step", self._split(action))
-        obs = _cat([r[0] for r in results])
-        reward = np.concatenate([r[1] for r in results])
-        term = np.concatenate([r[2] for r in results])
-        trunc = np.concatenate([r[3] for r in results])
-        info = {k: (_cat([r[4][k] for r in results]) if isinstance(results[0][4][k], dict)
-                    else np.concatenate([r[4][k] for r in results])) for k in results[0][4]}
+        obs, reward, term, trunc, info = (self._merge([r[i] for r in results]) for i in range(5))
         info = {k: _torch(v) for k, v in info.items()}
         info["task_index"] = self.task_index.clone()
         # The stage oracle only speaks for main-task slots.
@@ -241,10 +246,6 @@ class MultiTaskVecEnv:
             self.close()
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
-
-
-def _cat(dicts) -> dict:
-    return {k: np.concatenate([d[k] for d in dicts]) for k in dicts[0]}
 
 
 def _torch(x):
