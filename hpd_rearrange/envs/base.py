@@ -251,9 +251,11 @@ class RearrangeEnv(BaseEnv):
         self.ep = [self.episodes[k] for k in self.episode_ids]
         self.spec = [self.store.get(e.scene_id, e.scene_hash) for e in self.ep]
         self._arts, self._objects, self._graspables, targets = [], [], [], []
+        self._apartment = []  # every actor and articulation built here (see _reconfigure)
         for i, (ep, spec) in enumerate(zip(self.ep, self.spec, strict=True)):
             idxs = [i] if n > 1 else None
             built = build_structure(self.scene, spec, name_prefix=f"e{i}_", scene_idxs=idxs)
+            self._apartment += [*built.static.values(), *built.articulations.values()]
             # Fetch's wheels and base slide on the floor only if the floor ignores their collision bits.
             for bit in (FETCH_WHEELS_COLLISION_BIT, FETCH_BASE_COLLISION_BIT):
                 built.static["floor"].set_collision_group_bit(group=2, bit_idx=bit, bit=1)
@@ -262,6 +264,7 @@ class RearrangeEnv(BaseEnv):
                 p = obj.pose
                 objects[obj.name] = build_object(self.scene, OBJECT_KINDS[obj.kind], f"e{i}_{obj.name}",
                                                  sapien.Pose(list(p[:3]), list(p[3:])), scene_idxs=idxs)
+            self._apartment += list(objects.values())
             self._arts.append(built.articulations)
             self._objects.append(objects)
             targets.append(objects["target"])
@@ -286,6 +289,35 @@ class RearrangeEnv(BaseEnv):
         self.obj_start_pos = torch.tensor([e.target.pose[:3] for e in self.ep], dtype=torch.float32, device=dev)
         self.is_hard = torch.tensor([e.container is not None for e in self.ep], device=dev)
         self._container = [self._container_info(i) for i in range(n)]
+
+    def _reconfigure(self, options=None):
+        """A new episode's apartment, built into the scene that is already there (one CPU scene).
+
+        ManiSkill's reconfiguration throws the whole scene away: the PhysX and render scenes,
+        the robot (its URDF), the cameras and the lights, rebuilt at every reset. Only the
+        apartment and its objects change between episodes, so they alone are removed and built
+        anew; the robot, its cameras and the lights stay (`_initialize_episode` sets the robot's
+        state as after a full rebuild). The first reset, the GPU backend and batched scenes take
+        ManiSkill's full path.
+        """
+        options = options or {}
+        if self.scene is None or self.gpu_sim_enabled or self.num_envs != 1 or not getattr(self, "_apartment", None):
+            return super()._reconfigure(options)
+        for g in self._grasp:  # a held object's joint goes before the object does
+            g.release()
+        for obj in self._apartment:
+            self.scene.remove_from_state_dict_registry(obj)
+            if isinstance(obj, Actor):  # (ManiSkill 3.0.1's remove_actor looks for .entity on an Entity)
+                self.scene.sub_scenes[0].remove_entity(obj._objs[0])
+                self.scene.actors.pop(obj.name)
+            else:
+                self.scene.remove_articulation(obj)
+        self._apartment = []
+        self._load_scene(options)
+        self.scene._setup(enable_gpu=False)  # ManiSkill's per-scene bookkeeping (non-static actors, poses)
+        self._reconfig_counter = self.reconfiguration_freq
+        # Segmentation ids of the new entities (ManiSkill caches the map per reconfiguration).
+        self.__dict__.pop("segmentation_id_map", None)
 
     def _container_info(self, i: int):
         """(articulation, joint index, kind, upper limit, handle world point at q=0) of the env's container."""
