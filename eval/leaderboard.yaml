@@ -10,8 +10,10 @@ rows:
   - id: oracle
     name: Oracle expert (privileged state)
     policy: oracle
-    seeds: 3
-    note: scripted expert (A* base path, IK arm, magic grasp); the reference row
+    seeds: 1
+    episodes_limit: 20
+    note: scripted expert (A* base path, IK arm, magic grasp); reduced to the first 20 episodes per split and 1 seed
+      while the expert is being certified (for the full row set seeds 3 and episodes_limit null)
   - id: random
     name: Random policy
     policy: random
