@@ -139,3 +139,20 @@ def test_depth_fast_path_equals_maniskill_sensor_path():
         d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
         assert np.array_equal(obs[key], d.permute(0, 3, 1, 2)[0].numpy())
     env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.render
+def test_depth_only_shader_matches_the_minimal_shader():
+    from hpd_rearrange.envs import make_env
+
+    frames = []
+    for shader in ("depth", "minimal"):
+        env = make_env("main", episodes="easy", obs_mode="depth", camera_shader=shader)
+        env.reset(seed=3)
+        rng = np.random.default_rng(3)
+        for _ in range(4):
+            obs, *_ = env.step(rng.uniform(-1, 1, 10).astype(np.float32))
+        frames.append(np.stack([obs["head_depth"], obs["arm_depth"]]))
+        env.close()
+    assert np.array_equal(frames[0], frames[1])
