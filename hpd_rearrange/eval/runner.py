@@ -85,8 +85,8 @@ class EpisodeRunner:
             obs, reward, terminated, truncated, info = env.step(policy.act(obs))
             total += reward
             steps += 1
-            # The budget is also enforced here: the env's own truncation flag is overwritten by
-            # ManiSkill's registration wrapper (always False when max_episode_steps is None).
+            # The budget is also enforced here, so an env whose truncation flag is lost (ManiSkill's
+            # registration wrapper used to force it to False) cannot run an episode forever.
             truncated = truncated or steps >= horizon
         return EpisodeRecord(
             split=job.split, episode_index=job.episode_index, episode_id=ep.episode_id, difficulty=ep.difficulty,
