@@ -26,6 +26,7 @@ from ..envs.base import OPEN_FRACTION, to_frame, wrap_angle
 from ..envs.navigation import cell_centers, standing_cells
 from ..envs.robot import ARM_REST
 from ..scenes.occupancy import OccupancyGrid
+from ..scenes.spec import local_rect_aabb
 from .arm_ik import ArmIK, joint_step_action
 from .arm_plan import ArmPlanner, scene_boxes
 
@@ -106,7 +107,17 @@ class OracleExpert:
 
     def _grid(self, extra=()) -> OccupancyGrid:
         spec = self.u.spec[0]
-        return self.u.grid(spec) if not extra else OccupancyGrid(spec, extra_obstacles=extra)
+        if not extra:
+            return self.u.grid(spec)
+        # An open container: its body stands where it stands, its open drawer/door is `extra`.
+        c = self.u._container[0]
+        body = {}
+        if c is not None:
+            rec = spec.receptacle(c["rid"])
+            xs = [v for p in rec.parts for v in (p.center[0] - p.half_size[0], p.center[0] + p.half_size[0])]
+            ys = [v for p in rec.parts for v in (p.center[1] - p.half_size[1], p.center[1] + p.half_size[1])]
+            body[rec.id] = local_rect_aabb(rec.pose, (min(xs), min(ys), max(xs), max(ys)))
+        return OccupancyGrid(spec, extra_obstacles=extra, footprints=body)
 
     # -- the script ----------------------------------------------------------------------------
     def _script(self):
@@ -156,13 +167,13 @@ class OracleExpert:
             cost += 0.8 * (1.0 - v @ np.asarray(normal))
         return tuple(c[int(np.argmin(cost))]), grid
 
-    def _near_standing(self, point, extra=(), normal=None, prefer=0.65, tol=0.3) -> bool:
-        """Is the base already within `tol` of the standing cell it would drive to?"""
+    def _distance_to_stand(self, point, extra=(), normal=None, prefer=0.65) -> float:
+        """How far the base is from the standing cell it would drive to (inf if there is none)."""
         found = self._stand_cell(point, extra, normal=normal, prefer=prefer)
         if found is None:
-            return False
+            return math.inf
         x, y, _ = self._base()
-        return math.hypot(found[0][0] - x, found[0][1] - y) < tol
+        return math.hypot(found[0][0] - x, found[0][1] - y)
 
     def _navigate_to(self, point, extra=(), normal=None, face=True, prefer=0.65):
         """Drive to a standing cell near `point` (x, y) and face it."""
@@ -309,10 +320,12 @@ class OracleExpert:
         rec = self.u.spec[0].receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         prefer = _stand_distance(float(obj[2]))
-        if self._near_standing(obj[:2].tolist(), self._open_obstacles(), normal, prefer):
+        gap = self._distance_to_stand(obj[:2].tolist(), self._open_obstacles(), normal, prefer)
+        if gap < 0.08:
             yield from self._turn_to(math.atan2(float(obj[1]) - self._base()[1], float(obj[0]) - self._base()[0]))
         else:
-            yield from self._tuck(grasp=0.0)
+            if gap > 0.6:  # a real drive: arm tucked; a short shuffle keeps the arm where it is
+                yield from self._tuck(grasp=0.0)
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
             return

@@ -22,7 +22,9 @@ GRID_RESOLUTION = 0.05
 
 class OccupancyGrid:
     def __init__(self, spec: SceneSpec, robot_radius: float = FETCH_BASE_RADIUS,
-                 resolution: float = GRID_RESOLUTION, extra_obstacles=()):
+                 resolution: float = GRID_RESOLUTION, extra_obstacles=(), footprints: dict | None = None):
+        """`footprints` replaces receptacles' closed footprints (id → world rect), e.g. the body
+        alone of a container whose drawer or door is open and given as an extra obstacle."""
         self.resolution = resolution
         self.robot_radius = robot_radius
         x0, y0, x1, y1 = spec.bounds
@@ -30,7 +32,7 @@ class OccupancyGrid:
         self.shape = (int(math.ceil((x1 - x0) / resolution)), int(math.ceil((y1 - y0) / resolution)))
         occ = np.zeros(self.shape, dtype=bool)
         rects = [_box_rect(w) for w in spec.walls]
-        rects += [r.footprint_aabb() for r in spec.receptacles]
+        rects += [(footprints or {}).get(r.id) or r.footprint_aabb() for r in spec.receptacles]
         rects += list(extra_obstacles)
         for rect in rects:
             self._fill(occ, rect)
