@@ -24,6 +24,12 @@ from .arm_ik import ArmIK
 
 ARM_LINK_CHAIN = ("shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link", "forearm_roll_link",
                   "wrist_flex_link", "wrist_roll_link", "gripper_link")
+# Each arm joint's child link and its axis in that link's frame (Fetch's URDF).
+JOINT_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
+               "forearm_roll_link", "wrist_flex_link", "wrist_roll_link")
+JOINT_AXES = torch.tensor([[0, 0, 1], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]], dtype=torch.float32)
+AVOID_MARGIN = 0.02  # pushed this far beyond the inflated box surface
+AVOID_WEIGHT = 0.7  # weight of a collision-avoidance row against the position rows
 ARM_RADIUS = 0.05
 POINT_SPACING = 0.03
 
@@ -74,9 +80,50 @@ class ArmPlanner:
             pts.append(a + t * (b - a))
         return torch.cat(pts)
 
+    def _frames(self, q: torch.Tensor):
+        """Base-frame joint origins (7, 3) and axes (7, 3), arm sample points with the index of the
+        last joint that moves each, and the gripper position, for one configuration (1, 7)."""
+        fk = self.ik.chain.forward_kinematics(self.ik._full(q), end_only=False)
+        mats = [fk[name].get_matrix()[0] for name in JOINT_LINKS]
+        origins = torch.stack([m[:3, 3] for m in mats])
+        axes = torch.stack([m[:3, :3] @ JOINT_AXES[k] for k, m in enumerate(mats)])
+        chain = [fk[name].get_matrix()[0, :3, 3] for name in ARM_LINK_CHAIN]
+        pts, owner = [], []
+        for seg, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
+            n = max(2, int(float(torch.linalg.norm(b - a)) / POINT_SPACING) + 1)
+            t = torch.linspace(0, 1, n)[:, None]
+            pts.append(a + t * (b - a))
+            owner += [seg + 1] * n  # segment `seg` rides on ARM_LINK_CHAIN[seg] = child of joint seg + 1
+        end = fk["gripper_link"].get_matrix()[0, :3, 3]
+        return origins, axes, torch.cat(pts), torch.tensor(owner), end
+
+    @staticmethod
+    def _push_out(points_world: np.ndarray, boxes: np.ndarray, radius: float):
+        """For points inside inflated boxes: (point index, unit exit direction (world), depth)."""
+        lo = boxes[None, :, :3] - radius
+        hi = boxes[None, :, 3:] + radius
+        p = points_world[:, None, :]
+        inside = np.all((p > lo) & (p < hi), axis=-1)  # (P, K)
+        out = []
+        for i, k in zip(*np.nonzero(inside), strict=True):
+            dists = np.concatenate([p[i, 0] - lo[0, k], hi[0, k] - p[i, 0]])  # distances to the 6 faces
+            f = int(np.argmin(dists))
+            direction = np.zeros(3)
+            direction[f % 3] = -1.0 if f < 3 else 1.0
+            out.append((int(i), direction, float(dists[f])))
+        return out
+
     def solve(self, target: torch.Tensor, q: torch.Tensor, q_nominal: torch.Tensor | None = None,
-              iters: int = 40, tol: float = 0.004, null_gain: float = 0.2, null_iters: int = 6):
-        """Position IK from `q` (1, 7) to `target` (3,), base frame, pulled toward `q_nominal`."""
+              iters: int = 40, tol: float = 0.004, null_gain: float = 0.2, null_iters: int = 6,
+              base_pose=None, boxes: np.ndarray | None = None):
+        """Position IK from `q` (1, 7) to `target` (3,), base frame, pulled toward `q_nominal`.
+
+        With `boxes` (world AABBs) and `base_pose` (x, y, yaw), arm points inside a box (inflated by
+        the arm radius) become extra least-squares rows that push them out along the nearest face
+        normal — collision avoidance inside the IK, which a posture bias alone did not give when
+        reaching under a shelf board."""
+        if boxes is not None and len(boxes):
+            return self._solve_avoiding(target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes)
         ik = self.ik
         q = q.clone().float()
         lam2 = ik.damping ** 2
@@ -94,6 +141,38 @@ class ArmPlanner:
                 null = torch.eye(7) - jinv @ jac
                 dq = dq + (null @ (null_gain * (q_nominal - q))[..., None])[..., 0]
             q = torch.clamp(q + dq.clamp(-0.3, 0.3), ik.lower, ik.upper)
+        res = float(torch.linalg.norm(target - ik.forward(q)[0]))
+        return q, res
+
+    def _solve_avoiding(self, target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes):
+        ik = self.ik
+        q = q.clone().float()
+        x, y, yaw = base_pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        lam2 = ik.damping ** 2
+        for it in range(iters):
+            origins, axes, pts, owner, end = self._frames(q)
+            err = target - end
+            jac = torch.linalg.cross(axes, (end - origins)).T  # (3, 7) geometric Jacobian of the gripper
+            world = (rot @ pts.numpy().T).T + np.array([x, y, 0.0])
+            hits = self._push_out(world, boxes, ARM_RADIUS)
+            if float(err.norm()) < tol and not hits:
+                break
+            rows, rhs = [jac], [err]
+            for i, direction, depth in hits:
+                d_base = torch.tensor(rot.T @ direction, dtype=torch.float32)
+                m = int(owner[i])
+                jp = torch.zeros(3, 7)
+                jp[:, : m + 1] = torch.linalg.cross(axes[: m + 1], pts[i] - origins[: m + 1]).T
+                rows.append(AVOID_WEIGHT * (d_base @ jp)[None])
+                rhs.append(AVOID_WEIGHT * torch.tensor([depth + AVOID_MARGIN]))
+            a = torch.cat(rows)
+            b = torch.cat(rhs)
+            dq = torch.linalg.solve(a.T @ a + lam2 * torch.eye(7), a.T @ b)
+            if q_nominal is not None and it < null_iters:
+                dq = dq + 0.3 * null_gain * (q_nominal[0] - q[0])
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3)[None], ik.lower, ik.upper)
         res = float(torch.linalg.norm(target - ik.forward(q)[0]))
         return q, res
 
@@ -117,14 +196,15 @@ class ArmPlanner:
         return self._hits(world, boxes)
 
     # -- paths ----------------------------------------------------------------------------------
-    def line(self, q0: torch.Tensor, p_to: torch.Tensor, q_nominal, step: float = 0.04):
+    def line(self, q0: torch.Tensor, p_to: torch.Tensor, q_nominal, step: float = 0.04, base_pose=None,
+             boxes=None):
         """IK waypoints along the straight gripper segment from FK(q0) to p_to, and the residual (m)
         of the last one (beyond the arm's reach the path ends as close as the arm gets)."""
         p_from = self.ik.forward(q0)[0]
         n = max(1, int(math.ceil(float(torch.linalg.norm(p_to - p_from)) / step)))
         qs, q, res = [], q0, 0.0
         for k in range(1, n + 1):
-            q, res = self.solve(p_from + (p_to - p_from) * (k / n), q, q_nominal)
+            q, res = self.solve(p_from + (p_to - p_from) * (k / n), q, q_nominal, base_pose=base_pose, boxes=boxes)
             qs.append(q)
         return qs, res
 
@@ -137,7 +217,7 @@ class ArmPlanner:
             for points in segments_options:
                 qs, q, res = [], q0, 0.0
                 for p in points:
-                    seg, res = self.line(q, p, q_nom)
+                    seg, res = self.line(q, p, q_nom, base_pose=base_pose, boxes=boxes)
                     qs += seg
                     q = seg[-1]
                 hits = sum(self.collisions(qq, base_pose, boxes) for qq in qs)
