@@ -48,7 +48,10 @@ class TrainConfig:
     total_steps: int = 10_000  # environment steps over all envs and ranks (a few CPU minutes in state mode)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda"
-    torch_threads: int = 0  # 0: torch's default (split between ranks under torchrun)
+    # Intra-op threads. 1 by default: the state-mode policy's batches are small, and with two
+    # threads the default run fell from 131 to 22 steps/s (2-core machine, the other core busy).
+    # 0: torch's default (all cores, split between ranks under torchrun) - for big CPU encoders.
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
         if self.algo not in ("ppo", "sac"):

@@ -107,19 +107,24 @@ class TrainLogger:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(7, 4))
+        # Success beside the mean return: early in a run success is often still 0 everywhere and
+        # only the returns show whether anything is being learned.
+        fig, (ax, ax_ret) = plt.subplots(1, 2, figsize=(12, 4))
         for t in self.active:
             name = self.task_names[t]
-            pts = [(h["step"], h["success"].get(name)) for h in self.history if h["success"].get(name) is not None]
-            if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], label=name)
-        ax.set_xlabel("environment steps")
+            for axis, key in ((ax, "success"), (ax_ret, "return")):
+                pts = [(h["step"], h[key].get(name)) for h in self.history if h[key].get(name) is not None]
+                if pts:
+                    axis.plot([p[0] for p in pts], [p[1] for p in pts], label=name)
         ax.set_ylabel(f"success (last {self.cfg.success_window} episodes)")
         ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend(loc="best")
-        ax.set_title(f"per-task success — {self.run_dir.name}")
+        ax_ret.set_ylabel(f"episode return (mean of last {self.cfg.success_window})")
+        for axis in (ax, ax_ret):
+            axis.set_xlabel("environment steps")
+            axis.grid(alpha=0.3)
+            if axis.lines:
+                axis.legend(loc="best")
+        fig.suptitle(f"per-task success and return — {self.run_dir.name}")
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
