@@ -33,6 +33,10 @@ from .arm_plan import ArmPlanner, scene_boxes
 READY = torch.tensor([0.30, 0.0, 1.10])  # gripper, base frame: high in front, clear of furniture tops
 STAND_DIST = (0.55, 0.8)  # preferred base-centre → target distances when manipulating
 MAX_ARM_STEPS = 60  # per arm segment
+# Yaw-rate gains (rad/s per rad of heading error). The base follows its velocity command within a
+# step, without overshoot even at 8: a 90° turn in place takes 14 steps at 6 (28 at 2.5).
+TURN_GAIN = 6.0
+TURN_GAIN_FOLLOW = 4.0
 
 
 def _stand_distance(height: float) -> float:
@@ -211,7 +215,7 @@ class OracleExpert:
                 ahead += 1
             tx, ty = pts[ahead]
             err = float(wrap_angle(torch.tensor(math.atan2(ty - y, tx - x) - yaw)))
-            turn = float(np.clip(2.0 * err / math.pi, -1, 1))
+            turn = float(np.clip(TURN_GAIN_FOLLOW * err / math.pi, -1, 1))
             remaining = float(np.sum(np.hypot(*np.diff(pts[k:], axis=0).T))) if k < len(pts) - 1 else float(d[-1])
             # Fast on long straight stretches, slow when turning or arriving.
             fwd = float(np.clip(remaining * 1.2, 0.15, 1.0)) * max(0.0, 1.0 - abs(err) / 0.7)
@@ -223,7 +227,7 @@ class OracleExpert:
             err = float(wrap_angle(torch.tensor(yaw_goal - self._base()[2])))
             if abs(err) < tol:
                 return
-            yield _action(arm=self._hold_arm(), turn=float(np.clip(2.5 * err / math.pi, -1, 1)), grasp=self._hold())
+            yield _action(arm=self._hold_arm(), turn=float(np.clip(TURN_GAIN * err / math.pi, -1, 1)), grasp=self._hold())
 
     def _drive(self, distance, speed=0.25):
         """Straight line, backwards if negative (used to pull drawers)."""
@@ -263,8 +267,14 @@ class OracleExpert:
             yield from self._arm_follow(self._joint_path(self.ready_q), grasp)
 
     def _tuck(self, grasp: float):
+        """Arm to the tucked rest pose by way of the ready pose (a low reach never sweeps straight
+        through the furniture); nothing to do if it is tucked already (the PD-driven arm turns only
+        ~0.04 rad per step, so a needless unfold-and-tuck costs ~140 of the 1500 steps)."""
+        rest = torch.tensor([ARM_REST])
+        if float((self._arm_q() - rest).abs().max()) < 0.05:
+            return
         yield from self._unfold(grasp)
-        yield from self._arm_follow(self._joint_path(torch.tensor([ARM_REST])), grasp)
+        yield from self._arm_follow(self._joint_path(rest), grasp)
 
     def _boxes(self):
         open_links = {}
@@ -292,15 +302,20 @@ class OracleExpert:
         return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
 
     def _reach_closer(self, point_world, grasp: float, tol: float, measure=None, tries: int = 3):
-        """Reach; if still farther than `tol` (gripper, or `measure()`), back out, step the base closer, retry."""
+        """Reach; if still farther than `tol` (gripper, or `measure()`), back out, step the base closer, retry.
+
+        `point_world` may be a callable giving the current target: a ball in a drawer that has
+        just been pulled out, or nudged by a first attempt, keeps rolling, and each attempt must
+        aim where it is now."""
+        where = point_world if callable(point_world) else (lambda: point_world)
         for attempt in range(tries):
-            yield from self._reach(point_world, grasp)
-            err = measure() if measure else float(torch.linalg.norm(self.u.agent.tcp.pose.p[0] - point_world))
+            yield from self._reach(where(), grasp)
+            err = measure() if measure else float(torch.linalg.norm(self.u.agent.tcp.pose.p[0] - where()))
             if err <= tol or attempt == tries - 1:
                 return err <= tol
             yield from self._retract(grasp)
-            yield from self._turn_to(math.atan2(float(point_world[1]) - self._base()[1],
-                                                float(point_world[0]) - self._base()[0]))
+            p = where()
+            yield from self._turn_to(math.atan2(float(p[1]) - self._base()[1], float(p[0]) - self._base()[0]))
             yield from self._drive(min(0.15, err), speed=0.15)
         return False
 
@@ -329,8 +344,8 @@ class OracleExpert:
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
             return
-        target = obj + torch.tensor([0.0, 0.0, 0.05])
-        yield from self._reach_closer(target, grasp=0.0, tol=0.10)
+        above = torch.tensor([0.0, 0.0, 0.05])
+        yield from self._reach_closer(lambda: self.u.target.pose.p[0] + above, grasp=0.0, tol=0.10)
         yield _action(grasp=1.0)
         held = self.u._grasp[0].held
         if held is None or held.name != "target":

@@ -21,6 +21,9 @@ from .spec import Box, Link, Receptacle, SceneSpec
 
 FURNITURE_FRICTION = (0.6, 0.5)  # static, dynamic
 OBJECT_FRICTION = (0.9, 0.8)
+# PhysX has no rolling resistance: a sphere nudged in a drawer rolls between its walls for many
+# seconds. Angular damping (1/s) stands in for it, so balls and fruit come to rest as real ones do.
+OBJECT_ANGULAR_DAMPING = 2.0
 FLOOR_COLOR = (0.62, 0.58, 0.52)
 
 
@@ -183,18 +186,28 @@ def build_object(scene, kind: ObjectKind, name: str, pose: sapien.Pose, body_typ
     b.set_initial_pose(pose)
     actor = getattr(b, f"build_{body_type}" if body_type != "dynamic" else "build")(name)
     _set_mass(actor, kind.mass)
+    _set_angular_damping(actor, OBJECT_ANGULAR_DAMPING)
     return actor
 
 
-def _set_mass(actor, mass: float) -> None:
+def _dynamic_bodies(actor):
     comps = getattr(actor, "_bodies", None)  # ManiSkill Actor: one physx body per sub-scene
     if comps is None:
         comps = [actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)]
-    for c in comps:
-        if c is not None and not getattr(c, "kinematic", False):
-            scale = mass / c.mass
-            c.mass = mass
-            c.inertia = list(np.asarray(c.inertia) * scale)
+    return [c for c in comps if c is not None and not getattr(c, "kinematic", False)]
+
+
+def _set_angular_damping(actor, damping: float) -> None:
+    for c in _dynamic_bodies(actor):
+        if hasattr(c, "angular_damping"):
+            c.angular_damping = damping
+
+
+def _set_mass(actor, mass: float) -> None:
+    for c in _dynamic_bodies(actor):
+        scale = mass / c.mass
+        c.mass = mass
+        c.inertia = list(np.asarray(c.inertia) * scale)
 
 
 def build_structure(scene, spec: SceneSpec, name_prefix: str = "", floor: bool = True, receptacles=None,
