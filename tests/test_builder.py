@@ -77,3 +77,24 @@ def test_object_mass_and_rest_height(name):
     # Resting upright at its bounding-box centre height: the half extents are right.
     assert actor.pose.p[2] == pytest.approx(kind.half_height, abs=0.006)
     assert np.linalg.norm(actor.pose.p[:2]) < 0.01
+
+
+@pytest.mark.parametrize("name", ["orange", "tennis_ball"])
+def test_rolling_ball_comes_to_rest(name):
+    """PhysX has no rolling resistance: undamped, a ball set rolling at 0.5 m/s still rolls at 0.5 m/s
+    after 2 s, 1 m further. The objects' angular damping (2/s, of which a rolling ball feels 2/7)
+    must have slowed it to under 0.2 m/s by then, and it stops within 0.9 m in all."""
+    kind = OBJECT_KINDS[name]
+    scene = _physics_scene()
+    b = scene.create_actor_builder()
+    b.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))
+    b.build_static("ground")
+    actor = build_object(scene, kind, name, sapien.Pose([0, 0, kind.half_height]), visual=False)
+    body = actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    r = kind.half_height
+    body.set_linear_velocity([0.5, 0.0, 0.0])
+    body.set_angular_velocity([0.0, 0.5 / r, 0.0])  # rolling without slipping
+    for _ in range(400):
+        scene.step()
+    assert np.linalg.norm(body.get_linear_velocity()) < 0.2
+    assert 0.3 < actor.pose.p[0] < 0.65

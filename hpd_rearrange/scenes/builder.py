@@ -22,7 +22,8 @@ from .spec import Box, Link, Receptacle, SceneSpec
 FURNITURE_FRICTION = (0.6, 0.5)  # static, dynamic
 OBJECT_FRICTION = (0.9, 0.8)
 # PhysX has no rolling resistance: a sphere nudged in a drawer rolls between its walls for many
-# seconds. Angular damping (1/s) stands in for it, so balls and fruit come to rest as real ones do.
+# seconds. Angular damping (1/s) stands in for it: a ball rolling at 0.5 m/s slows to a third of
+# that in 2 s and stops within 0.9 m (tests/test_builder.py), as real fruit and balls do.
 OBJECT_ANGULAR_DAMPING = 2.0
 FLOOR_COLOR = (0.62, 0.58, 0.52)
 
