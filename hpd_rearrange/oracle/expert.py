@@ -37,6 +37,13 @@ MAX_ARM_STEPS = 60  # per arm segment
 # step, without overshoot even at 8: a 90° turn in place takes 14 steps at 6 (28 at 2.5).
 TURN_GAIN = 6.0
 TURN_GAIN_FOLLOW = 4.0
+# Drives longer than this (m, to the standing cell) tuck the arm first; a shorter one keeps it
+# unfolded, as tucking and unfolding again cost ~140 steps of the arm's slow joints.
+TUCK_DRIVE = 1.2
+STUCK_MARGIN = 0.12
+# Release when the object's centre is this close to the goal (m); the task's threshold is 0.15, the
+# rest is margin for the object settling after release.
+PLACE_TOL = 0.10  # m an open drawer/door grows by in each replan after the base got stuck
 
 
 def _stand_distance(height: float) -> float:
@@ -180,36 +187,56 @@ class OracleExpert:
         return math.hypot(found[0][0] - x, found[0][1] - y)
 
     def _navigate_to(self, point, extra=(), normal=None, face=True, prefer=0.65):
-        """Drive to a standing cell near `point` (x, y) and face it."""
-        found = self._stand_cell(point, extra, normal=normal, prefer=prefer)
-        if found is None:
-            self.failure = "no_standing_cell"
-            return
-        goal, grid = found
-        x, y, _ = self._base()
-        start = (x, y)
-        if not grid.is_free(x, y):  # pressed against something: plan from the nearest free cell
-            cells = grid.free_cells_in((x - 0.4, y - 0.4, x + 0.4, y + 0.4))
-            if len(cells):
-                cc = cell_centers(grid, cells)
-                start = tuple(cc[int(np.argmin(np.hypot(cc[:, 0] - x, cc[:, 1] - y)))])
-        path = grid.path(start, goal)
-        if path is None:
-            self.failure = "no_path"
-            return
-        yield from self._follow(path)
+        """Drive to a standing cell near `point` (x, y) and face it.
+
+        If the base gets stuck on the way (the tucked upper arm, which overhangs the base's
+        footprint, catches an open door's edge), back off and plan again with the open
+        drawer/door `extra` grown by STUCK_MARGIN per try."""
+        for attempt in range(3):
+            grow = attempt * STUCK_MARGIN
+            grown = tuple((r[0] - grow, r[1] - grow, r[2] + grow, r[3] + grow) for r in extra)
+            found = self._stand_cell(point, grown, normal=normal, prefer=prefer)
+            if found is None:
+                if attempt:  # the margin closed the way: keep to the last plan's failure
+                    break
+                self.failure = "no_standing_cell"
+                return
+            goal, grid = found
+            x, y, _ = self._base()
+            start = (x, y)
+            if not grid.is_free(x, y):  # pressed against something: plan from the nearest free cell
+                cells = grid.free_cells_in((x - 0.4, y - 0.4, x + 0.4, y + 0.4))
+                if len(cells):
+                    cc = cell_centers(grid, cells)
+                    start = tuple(cc[int(np.argmin(np.hypot(cc[:, 0] - x, cc[:, 1] - y)))])
+            path = grid.path(start, goal)
+            if path is None:
+                if attempt:
+                    break
+                self.failure = "no_path"
+                return
+            if (yield from self._follow(path)) != "stuck":
+                break
+            yield from self._drive(-0.15, speed=0.2)
         if face:
             yield from self._turn_to(math.atan2(point[1] - self._base()[1], point[0] - self._base()[0]))
 
     def _follow(self, path, lookahead=0.35, tol=0.08, max_steps=1200):
+        """Pure pursuit along `path`; returns "stuck" if the base has not moved 3 cm in 30 steps."""
         pts = np.asarray(path)
         k = 0
+        trail = []
         for _ in range(max_steps):
             x, y, yaw = self._base()
             d = np.hypot(pts[:, 0] - x, pts[:, 1] - y)
             k = max(k, int(np.argmin(d[k:])) + k)
             if d[-1] < tol:
-                return
+                return "arrived"
+            trail.append((x, y, yaw))
+            if len(trail) > 30:
+                x0, y0, yaw0 = trail[-31]
+                if math.hypot(x - x0, y - y0) < 0.03 and abs(float(wrap_angle(torch.tensor(yaw - yaw0)))) < 0.1:
+                    return "stuck"
             ahead = k
             while ahead < len(pts) - 1 and d[ahead] < lookahead:
                 ahead += 1
@@ -221,6 +248,7 @@ class OracleExpert:
             fwd = float(np.clip(remaining * 1.2, 0.15, 1.0)) * max(0.0, 1.0 - abs(err) / 0.7)
             yield _action(arm=self._hold_arm(), forward=fwd, turn=turn, grasp=self._hold())
         self.failure = self.failure or "navigation_timeout"
+        return "timeout"
 
     def _turn_to(self, yaw_goal, tol=0.04, max_steps=120):
         for _ in range(max_steps):
@@ -339,7 +367,7 @@ class OracleExpert:
         if gap < 0.08:
             yield from self._turn_to(math.atan2(float(obj[1]) - self._base()[1], float(obj[0]) - self._base()[0]))
         else:
-            if gap > 0.6:  # a real drive: arm tucked; a short shuffle keeps the arm where it is
+            if gap > TUCK_DRIVE:  # a real drive: arm tucked; a short one keeps the arm where it is
                 yield from self._tuck(grasp=0.0)
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
@@ -364,12 +392,13 @@ class OracleExpert:
         rec = self.u.spec[0].receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         yield from self._unfold(grasp=1.0)
-        yield from self._navigate_to(goal[:2].tolist(), normal=normal, prefer=_stand_distance(float(goal[2])))
+        yield from self._navigate_to(goal[:2].tolist(), extra=self._open_obstacles(), normal=normal,
+                                     prefer=_stand_distance(float(goal[2])))
         if self.failure:
             return
         # Put the object's centre (not the gripper) at the goal: keep the current grasp offset.
         offset = self.u.agent.tcp.pose.p[0] - self.u.target.pose.p[0]
-        yield from self._reach_closer(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0, tol=0.08,
+        yield from self._reach_closer(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0, tol=PLACE_TOL,
                                       measure=lambda: float(torch.linalg.norm(self.u.target.pose.p[0] - goal)))
         yield _action(grasp=-1.0)
         for _ in range(10):  # let it settle before moving the arm away
@@ -419,6 +448,10 @@ class OracleExpert:
         else:
             yield from self._swing_door(c)
         yield _action(grasp=-1.0)
+        if rec.kind == "fridge":
+            # The swing leaves the gripper pressed against the door's face: unfolding the arm in
+            # joint space from there drives the wrist into the door. Back away from it first.
+            yield from self._drive(-0.15, speed=0.2)
         if rec.kind == "fridge" and self._joint_fraction(c) < OPEN_FRACTION["fridge"]:
             yield from self._retract(grasp=0.0)
             yield from self._push_door_open(c)
@@ -438,9 +471,18 @@ class OracleExpert:
         g0 = self.u.agent.tcp.pose.p[0, :2].numpy() - hinge
         q0 = float(c["art"].get_qpos()[0, c["index"]])
         goal_q = target_fraction * c["upper"]
+        best, since_best = q0, 0
         for _ in range(400):
             q = float(c["art"].get_qpos()[0, c["index"]])
             if q >= goal_q or not self._holding():
+                return
+            # Stop at the widest opening reached once the door stalls or starts swinging back: near
+            # a wall, or with the gripper far off the base's axis, steering on would close it again.
+            if q > best + 0.01:
+                best, since_best = q, 0
+            else:
+                since_best += 1
+            if best - q > 0.05 or since_best >= 20:
                 return
             theta = sign * (min(q + 0.12, goal_q) - q0)  # a little ahead of the door along the arc
             cos, sin = math.cos(theta), math.sin(theta)
