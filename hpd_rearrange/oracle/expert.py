@@ -38,7 +38,8 @@ MAX_ARM_STEPS = 60  # per arm segment
 TURN_GAIN = 6.0
 TURN_GAIN_FOLLOW = 4.0
 # Drives longer than this (m, to the standing cell) tuck the arm first; a shorter one keeps it
-# unfolded, as tucking and unfolding again cost ~140 steps of the arm's slow joints.
+# unfolded (unless beside an open fridge door), as tucking and unfolding again cost ~140 steps of
+# the arm's slow joints.
 TUCK_DRIVE = 1.2
 STUCK_MARGIN = 0.12
 # Release when the object's centre is this close to the goal (m); the task's threshold is 0.15, the
@@ -367,7 +368,11 @@ class OracleExpert:
         if gap < 0.08:
             yield from self._turn_to(math.atan2(float(obj[1]) - self._base()[1], float(obj[0]) - self._base()[0]))
         else:
-            if gap > TUCK_DRIVE:  # a real drive: arm tucked; a short one keeps the arm where it is
+            # A real drive, or any move next to an open fridge door (an unfolded arm turning
+            # in place sweeps into it), tucks the arm; other short ones keep it where it is.
+            c = self.u._container[0]
+            beside_door = c is not None and rec.kind == "fridge" and float(self.u.container_fraction()[0]) > 0.2
+            if gap > TUCK_DRIVE or (gap > 0.6 and beside_door):
                 yield from self._tuck(grasp=0.0)
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
