@@ -11,9 +11,8 @@ rows:
     name: Oracle expert (privileged state)
     policy: oracle
     seeds: 1
-    episodes_limit: 20
-    note: scripted expert (A* base path, IK arm, magic grasp); reduced to the first 20 episodes per split and 1 seed
-      while the expert is being certified (for the full row set seeds 3 and episodes_limit null)
+    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed because the expert and the episodes are
+      deterministic (seeds 1 and 2 would repeat seed 0's rollouts); its rates equal eval/certification/
   - id: random
     name: Random policy
     policy: random
