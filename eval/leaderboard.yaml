@@ -11,8 +11,9 @@ rows:
     name: Oracle expert (privileged state)
     policy: oracle
     seeds: 1
-    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed because the expert and the episodes are
-      deterministic (seeds 1 and 2 would repeat seed 0's rollouts); its rates equal eval/certification/
+    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (20 min on 2 CPU cores). The expert is
+      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 35 of the
+      300 episodes took a different number of steps (20 of them by at most 5, one by 229) and one (hard 166) failed here
   - id: random
     name: Random policy
     policy: random
