@@ -21,6 +21,17 @@ def _physics_scene():
     return scene
 
 
+def _object_on_ground(name):
+    """A physics scene with a ground plane and the catalogue object `name` resting on it."""
+    kind = OBJECT_KINDS[name]
+    scene = _physics_scene()
+    b = scene.create_actor_builder()
+    b.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))
+    b.build_static("ground")
+    actor = build_object(scene, kind, name, sapien.Pose([0, 0, kind.half_height]), visual=False)
+    return kind, scene, actor, actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+
+
 def test_articulations_match_spec_and_stay_where_left():
     spec = SceneStore().get("val_0002")
     scene = _physics_scene()
@@ -64,13 +75,7 @@ def test_drawer_link_carries_its_surface():
 
 @pytest.mark.parametrize("name", ["mug", "bowl", "tomato_soup_can", "cracker_box"])
 def test_object_mass_and_rest_height(name):
-    kind = OBJECT_KINDS[name]
-    scene = _physics_scene()
-    b = scene.create_actor_builder()
-    b.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))
-    b.build_static("ground")
-    actor = build_object(scene, kind, name, sapien.Pose([0, 0, kind.half_height]), visual=False)
-    body = actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    kind, scene, actor, body = _object_on_ground(name)
     assert body.mass == pytest.approx(kind.mass, rel=1e-5)
     for _ in range(200):
         scene.step()
@@ -84,13 +89,7 @@ def test_rolling_ball_comes_to_rest(name):
     """PhysX has no rolling resistance: undamped, a ball set rolling at 0.5 m/s still rolls at 0.5 m/s
     after 2 s, 1 m further. The objects' angular damping (2/s, of which a rolling ball feels 2/7)
     must have slowed it to under 0.2 m/s by then, and it stops within 0.9 m in all."""
-    kind = OBJECT_KINDS[name]
-    scene = _physics_scene()
-    b = scene.create_actor_builder()
-    b.add_plane_collision(sapien.Pose(q=[0.7071068, 0, -0.7071068, 0]))
-    b.build_static("ground")
-    actor = build_object(scene, kind, name, sapien.Pose([0, 0, kind.half_height]), visual=False)
-    body = actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    kind, scene, actor, body = _object_on_ground(name)
     r = kind.half_height
     body.set_linear_velocity([0.5, 0.0, 0.0])
     body.set_angular_velocity([0.0, 0.5 / r, 0.0])  # rolling without slipping

@@ -41,10 +41,10 @@ TURN_GAIN_FOLLOW = 4.0
 # unfolded (unless beside an open fridge door), as tucking and unfolding again cost ~140 steps of
 # the arm's slow joints.
 TUCK_DRIVE = 1.2
-STUCK_MARGIN = 0.12
+STUCK_MARGIN = 0.12  # m an open drawer/door grows by in each replan after the base got stuck
 # Release when the object's centre is this close to the goal (m); the task's threshold is 0.15, the
 # rest is margin for the object settling after release.
-PLACE_TOL = 0.10  # m an open drawer/door grows by in each replan after the base got stuck
+PLACE_TOL = 0.10
 
 
 def _stand_distance(height: float) -> float:
@@ -364,16 +364,17 @@ class OracleExpert:
         rec = self.u.spec[0].receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         prefer = _stand_distance(float(obj[2]))
-        gap = self._distance_to_stand(obj[:2].tolist(), self._open_obstacles(), normal, prefer)
+        open_parts = self._open_obstacles()
+        gap = self._distance_to_stand(obj[:2].tolist(), open_parts, normal, prefer)
         if gap < 0.08:
             yield from self._turn_to(math.atan2(float(obj[1]) - self._base()[1], float(obj[0]) - self._base()[0]))
         else:
             # A real drive, or any move next to an open fridge door (an unfolded arm turning
             # in place sweeps into it), tucks the arm; other short ones keep it where it is.
-            c = self.u._container[0]
-            beside_door = c is not None and rec.kind == "fridge" and float(self.u.container_fraction()[0]) > 0.2
+            beside_door = rec.kind == "fridge" and bool(open_parts)
             if gap > TUCK_DRIVE or (gap > 0.6 and beside_door):
                 yield from self._tuck(grasp=0.0)
+            # Asked again: the tuck may have nudged the door.
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
             return

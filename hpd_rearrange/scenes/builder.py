@@ -200,8 +200,7 @@ def _dynamic_bodies(actor):
 
 def _set_angular_damping(actor, damping: float) -> None:
     for c in _dynamic_bodies(actor):
-        if hasattr(c, "angular_damping"):
-            c.angular_damping = damping
+        c.angular_damping = damping
 
 
 def _set_mass(actor, mass: float) -> None:
