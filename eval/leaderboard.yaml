@@ -11,9 +11,10 @@ rows:
     name: Oracle expert (privileged state)
     policy: oracle
     seeds: 1
-    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (20 min on 2 CPU cores). The expert is
-      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 35 of the
-      300 episodes took a different number of steps (20 of them by at most 5, one by 229) and one (hard 166) failed here
+    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (17 min on 2 CPU cores). The expert is
+      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 32 of the
+      300 episodes took a different number of steps (20 of them by at most 5, one by 229), with the same successes;
+      an earlier run of the same expert lost hard 166
   - id: random
     name: Random policy
     policy: random
