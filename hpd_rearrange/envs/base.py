@@ -52,6 +52,7 @@ from ..scenes.occupancy import OccupancyGrid
 from ..scenes.spec import Receptacle, SceneSpec, local_rect_aabb
 from ..scenes.store import SceneStore, default_store
 from .config import TASK_NAMES
+from .entity_pool import EntityPool
 from .grasp import Graspable, MagicGrasp
 from .navigation import STANDING_REACH
 from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
@@ -201,6 +202,7 @@ class RearrangeEnv(BaseEnv):
         self.task_index = TASK_NAMES.index(self.TASK)
         self._cursor = 0
         self._grids: dict[str, OccupancyGrid] = {}
+        self._pool = EntityPool()  # built apartments and objects, reused across resets (one CPU scene)
         # A per-env agent class carries the camera settings: no class-level state is shared between envs.
         # The robot's visual meshes are render-only: simplified ones cut the CPU render cost ~10×
         # (see render_assets.py); collision shapes, and so physics, are the same in every mode.
@@ -251,38 +253,19 @@ class RearrangeEnv(BaseEnv):
         self.ep = [self.episodes[k] for k in self.episode_ids]
         self.spec = [self.store.get(e.scene_id, e.scene_hash) for e in self.ep]
         self._arts, self._objects, self._graspables, targets = [], [], [], []
-        self._apartment = []  # every actor and articulation built here (see _reconfigure)
         for i, (ep, spec) in enumerate(zip(self.ep, self.spec, strict=True)):
             idxs = [i] if n > 1 else None
-            built = build_structure(self.scene, spec, name_prefix=f"e{i}_", scene_idxs=idxs)
-            self._apartment += [*built.static.values(), *built.articulations.values()]
-            # Fetch's wheels and base slide on the floor only if the floor ignores their collision bits.
-            for bit in (FETCH_WHEELS_COLLISION_BIT, FETCH_BASE_COLLISION_BIT):
-                built.static["floor"].set_collision_group_bit(group=2, bit_idx=bit, bit=1)
+            built, handles = self._pooled(("apartment", spec.scene_id, ep.scene_hash),
+                                          lambda: self._build_apartment(spec, i, idxs))
             objects = {}
             for obj in ep.objects:
-                p = obj.pose
-                objects[obj.name] = build_object(self.scene, OBJECT_KINDS[obj.kind], f"e{i}_{obj.name}",
-                                                 sapien.Pose(list(p[:3]), list(p[3:])), scene_idxs=idxs)
-            self._apartment += list(objects.values())
+                objects[obj.name] = self._pooled(("object", obj.name, obj.kind),
+                                                 lambda: self._build_object(obj, i, idxs))
             self._arts.append(built.articulations)
             self._objects.append(objects)
             targets.append(objects["target"])
             graspables = [Graspable(name, "object", actor, sapien.Pose()) for name, actor in objects.items()]
-            for rid, art in built.articulations.items():
-                rec = spec.receptacle(rid)
-                joints = {j.name: j for j in art.get_active_joints()}
-                for lk in rec.links:
-                    link = art.links_map[f"{rid}_{lk.name}"]
-                    offset = joint_frame(lk).inv() * sapien.Pose(list(lk.handle.center))
-                    yaw = rec.pose[2]
-                    ax, ay, az = lk.joint.axis
-                    axis = (math.cos(yaw) * ax - math.sin(yaw) * ay, math.sin(yaw) * ax + math.cos(yaw) * ay, az)
-                    graspables.append(Graspable(
-                        f"{rid}/{lk.name}", "handle", link, offset, rid, lk.name,
-                        joint=joints[f"{rid}_{lk.name}_joint"], joint_type=lk.joint.type, axis=axis,
-                        hinge=rec.to_world(lk.joint.origin), limits=tuple(lk.joint.limits)))
-            self._graspables.append(graspables)
+            self._graspables.append(graspables + handles)
         self.target: Actor = Actor.merge(targets, "target") if n > 1 else targets[0]
         dev = self.device
         self.goal_pos = torch.tensor([e.goal.position for e in self.ep], dtype=torch.float32, device=dev)
@@ -290,29 +273,58 @@ class RearrangeEnv(BaseEnv):
         self.is_hard = torch.tensor([e.container is not None for e in self.ep], device=dev)
         self._container = [self._container_info(i) for i in range(n)]
 
+    def _pooled(self, key, build):
+        """What `build` returns (its payload), reused from the entity pool on one CPU scene."""
+        if self.gpu_sim_enabled or self.num_envs != 1:
+            return build()[1]
+        return self._pool.get(self.scene, key, build)
+
+    def _build_apartment(self, spec: SceneSpec, i: int, idxs):
+        """Walls, floor and receptacles of env i: (their actors/articulations, (built, handle graspables))."""
+        built = build_structure(self.scene, spec, name_prefix=f"e{i}_", scene_idxs=idxs)
+        # Fetch's wheels and base slide on the floor only if the floor ignores their collision bits.
+        for bit in (FETCH_WHEELS_COLLISION_BIT, FETCH_BASE_COLLISION_BIT):
+            built.static["floor"].set_collision_group_bit(group=2, bit_idx=bit, bit=1)
+        handles = []
+        for rid, art in built.articulations.items():
+            rec = spec.receptacle(rid)
+            joints = {j.name: j for j in art.get_active_joints()}
+            for lk in rec.links:
+                link = art.links_map[f"{rid}_{lk.name}"]
+                offset = joint_frame(lk).inv() * sapien.Pose(list(lk.handle.center))
+                yaw = rec.pose[2]
+                ax, ay, az = lk.joint.axis
+                axis = (math.cos(yaw) * ax - math.sin(yaw) * ay, math.sin(yaw) * ax + math.cos(yaw) * ay, az)
+                handles.append(Graspable(
+                    f"{rid}/{lk.name}", "handle", link, offset, rid, lk.name,
+                    joint=joints[f"{rid}_{lk.name}_joint"], joint_type=lk.joint.type, axis=axis,
+                    hinge=rec.to_world(lk.joint.origin), limits=tuple(lk.joint.limits)))
+        return [*built.static.values(), *built.articulations.values()], (built, handles)
+
+    def _build_object(self, obj, i: int, idxs):
+        p = obj.pose
+        actor = build_object(self.scene, OBJECT_KINDS[obj.kind], f"e{i}_{obj.name}",
+                             sapien.Pose(list(p[:3]), list(p[3:])), scene_idxs=idxs)
+        return [actor], actor
+
     def _reconfigure(self, options=None):
-        """A new episode's apartment, built into the scene that is already there (one CPU scene).
+        """A new episode's apartment, put into the scene that is already there (one CPU scene).
 
         ManiSkill's reconfiguration throws the whole scene away: the PhysX and render scenes,
         the robot (its URDF), the cameras and the lights, rebuilt at every reset. Only the
-        apartment and its objects change between episodes, so they alone are removed and built
-        anew; the robot, its cameras and the lights stay (`_initialize_episode` sets the robot's
-        state as after a full rebuild). The first reset, the GPU backend and batched scenes take
-        ManiSkill's full path.
+        apartment and its objects change between episodes, so only they are taken out and the
+        next episode's put in: from the entity pool when this env built them before (see
+        `entity_pool.py`), else built anew. The robot, its cameras and the lights stay
+        (`_initialize_episode` sets the episode state as after a full rebuild). The first reset,
+        the GPU backend and batched scenes take ManiSkill's full path.
         """
         options = options or {}
-        if self.scene is None or self.gpu_sim_enabled or self.num_envs != 1 or not getattr(self, "_apartment", None):
+        if self.scene is None or self.gpu_sim_enabled or self.num_envs != 1 or not self._pool.attached:
+            self._pool.clear()  # its entities belong to the scene that is about to go
             return super()._reconfigure(options)
         for g in self._grasp:  # a held object's joint goes before the object does
             g.release()
-        for obj in self._apartment:
-            self.scene.remove_from_state_dict_registry(obj)
-            if isinstance(obj, Actor):  # (ManiSkill 3.0.1's remove_actor looks for .entity on an Entity)
-                self.scene.sub_scenes[0].remove_entity(obj._objs[0])
-                self.scene.actors.pop(obj.name)
-            else:
-                self.scene.remove_articulation(obj)
-        self._apartment = []
+        self._pool.detach_all(self.scene)
         self._load_scene(options)
         self.scene._setup(enable_gpu=False)  # ManiSkill's per-scene bookkeeping (non-static actors, poses)
         self._reconfig_counter = self.reconfiguration_freq

@@ -11,6 +11,8 @@ workers instead of all landing on the last one, which every vector step waits fo
 them all in this process. Episodes auto-reset on the same step: for a finished slot `obs` is the
 first observation of its next episode and `info["final_obs"]` holds the last one of the finished
 episode; `info` values other than `final_obs` are those of the step that ended it.
+`info["step_seconds"]` is each slot's wall time for the step (its auto-reset included), which shows
+what a vector step waits for.
 
 GPU (`sim_backend="gpu"`): not implemented by this class yet. The task classes build one
 sub-scene per environment (`set_scene_idxs`) and keep their state batch-first, which is what
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 import traceback
 
 import numpy as np
@@ -70,7 +73,9 @@ class EnvGroup:
         ep_ret = np.zeros(len(self.envs))
         ep_len = np.zeros(len(self.envs), dtype=np.int64)
         ep_success = np.zeros(len(self.envs), dtype=bool)
+        seconds = np.zeros(len(self.envs))
         for k, env in enumerate(self.envs):
+            t0 = time.perf_counter()
             obs, r, term, trunc, info = env.step(actions[k])
             self._returns[k] += r
             self._lengths[k] += 1
@@ -79,13 +84,15 @@ class EnvGroup:
                 ep_ret[k], ep_len[k], ep_success[k] = self._returns[k], self._lengths[k], bool(info["success"])
                 self._returns[k], self._lengths[k] = 0.0, 0
                 obs, _ = env.reset()
+            seconds[k] = time.perf_counter() - t0
             out_obs.append(obs)
             rewards.append(r)
             terms.append(term)
             truncs.append(trunc)
             infos.append(info)
         info = _pack_info(infos)
-        info.update(final_obs=_stack(final_obs), episode_return=ep_ret, episode_length=ep_len, episode_success=ep_success)
+        info.update(final_obs=_stack(final_obs), episode_return=ep_ret, episode_length=ep_len, episode_success=ep_success,
+                    step_seconds=seconds)
         return _stack(out_obs), np.array(rewards, np.float32), np.array(terms), np.array(truncs), info
 
     def close(self):
