@@ -256,11 +256,11 @@ class RearrangeEnv(BaseEnv):
         for i, (ep, spec) in enumerate(zip(self.ep, self.spec, strict=True)):
             idxs = [i] if n > 1 else None
             built, handles = self._pooled(("apartment", spec.scene_id, ep.scene_hash),
-                                          lambda: self._build_apartment(spec, i, idxs))
+                                          functools.partial(self._build_apartment, spec, i, idxs))
             objects = {}
             for obj in ep.objects:
                 objects[obj.name] = self._pooled(("object", obj.name, obj.kind),
-                                                 lambda: self._build_object(obj, i, idxs))
+                                                 functools.partial(self._build_object, obj, i, idxs))
             self._arts.append(built.articulations)
             self._objects.append(objects)
             targets.append(objects["target"])

@@ -21,7 +21,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
-from mani_skill.utils.structs import Actor, Articulation
+from mani_skill.utils.structs import Actor
 
 DEFAULT_CAPACITY = 256  # detached entries; the 49 training apartments plus objects by name and kind
 
