@@ -9,7 +9,7 @@ its peak RSS is its own and a first-frame shader compilation (~3.5 s) never land
 | floor | the raw floor: on the scene of the `ours` env, 5 physics substeps + `update_render` + both cameras' `take_picture` / `get_picture` straight through SAPIEN, no Python of ours or ManiSkill's |
 | ours | `HPDRearrange-v0`, `depth` mode, both cameras 128×128 (`make_env`) |
 | ours-state | the same task in `state` mode (no cameras) |
-| vec-<mode>-<K>w | the multi-task vector env (default task mix, 6 instances) with K worker processes |
+| vec-<mode>-1w, -2w, -2w-balanced | the multi-task vector env (default task mix, 6 instances) with 1 worker process, with 2 (slots dealt round-robin), and with 2 whose slots are dealt by `balanced_slots` on the step times measured in the 1-worker warm-up; the three alternate in rounds in one process (`--only vec-state` / `vec-depth`) |
 
 `ours` and `floor` share one process and alternate in rounds, so that a change of machine load
 hits both alike. Actions are uniform random in [-1, 1] (grasp included) from a fixed seed; episodes
@@ -25,12 +25,13 @@ after the run (in the JSON and below the table) tell about.
 
 The table (Markdown) is printed and written with the JSON to `--out` (default `runs/bench`). Ratios
 are computed only within this run. Options: `--steps` (single-env steps per row; vector rows use
-steps/5 vector steps of 6 instances), `--only` (a subset of rows), `--out`.
+steps/5 vector steps of 6 instances, after as many untimed ones), `--only` (a subset of rows), `--out`.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -45,7 +46,7 @@ import numpy as np
 DEFAULT_STEPS = 300
 VECTOR_STEP_DIVISOR = 5  # vector rows: steps / 5 vector steps of 6 instances each
 ROUNDS = 5  # ours/floor alternate in this many rounds
-ROWS = ("stock", "ours", "ours-state", "vec-state-1w", "vec-state-2w", "vec-depth-1w", "vec-depth-2w", "fidelity")
+ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity")  # vec-<mode>: three rows, see run_vector
 PHYSICS_SUBSTEPS = 5  # 100 Hz physics / 20 Hz control
 FIDELITY_TOLERANCE = 0.02  # metres
 GOALS = {"speedup_vs_stock": 7.0, "time_vs_floor": 1.5, "vec_2w_vs_1w": 1.7, "fidelity_fraction": 0.95}
@@ -267,30 +268,66 @@ def run_ours_state(steps: int) -> dict:
 # vector env
 
 
-def run_vector(obs_mode: str, workers: int, vec_steps: int) -> dict:
+def run_vector(obs_mode: str, vec_steps: int) -> list[dict]:
+    """The vector env with 1 worker, 2 workers dealt round-robin, and 2 workers balanced on measured slot times.
+
+    All three are made in this process and stepped with the same actions (so through the same
+    episodes), in `ROUNDS` alternating rounds, so that a change of machine load hits them alike.
+    Each first runs `vec_steps` untimed vector steps: the entity pools fill (training runs far
+    longer than the apartments take to be built once) and, from the second half of the 1-worker
+    warm-up, each slot's step time is measured; `balanced_slots` deals the slots over 2 workers
+    by those times.
+    """
     import torch
 
     from .envs.config import EnvConfig
-    from .envs.vector import make_vector_env
+    from .envs.vector import balanced_slots, make_vector_env
 
-    venv = make_vector_env(EnvConfig(episodes="easy", obs_mode=obs_mode, workers=workers))
-    venv.reset(seed=0)
-    acts = torch.from_numpy(_actions(vec_steps + 3, seed=2, num_envs=venv.num_envs))
-    for a in acts[:3]:
-        venv.step(a)
-    pids = [r.proc.pid for r in venv._remotes]
-    resets = 0
-    t0, c0, w0 = time.perf_counter(), time.process_time(), sum(_cpu_seconds(p) for p in pids)
-    for a in acts[3:]:
-        _, _, term, trunc, _ = venv.step(a)
-        resets += int((term | trunc).sum())
-    dt = time.perf_counter() - t0
-    cpu = time.process_time() - c0 + sum(_cpu_seconds(p) for p in pids) - w0
-    rss = _peak_rss_mb() + sum(_peak_rss_mb(r.proc.pid) for r in venv._remotes)
-    n = venv.num_envs
-    venv.close()
-    return {"row": f"vec-{obs_mode}-{workers}w", "steps": vec_steps * n, "vector_steps": vec_steps, "num_envs": n,
-            "workers": workers, "seconds": dt, "cpu_seconds": cpu, "resets": resets, "peak_rss_mb": rss}
+    cfg = EnvConfig(episodes="easy", obs_mode=obs_mode)
+    acts = torch.from_numpy(_actions(2 * vec_steps, seed=2, num_envs=sum(cfg.tasks.values())))
+    warm, timed = acts[:vec_steps], acts[vec_steps:]
+
+    def make(**kw):
+        venv = make_vector_env(dataclasses.replace(cfg, **kw))
+        venv.reset(seed=0)
+        return venv
+
+    envs = {"1w": make(workers=1)}
+    costs = np.zeros(envs["1w"].num_envs)
+    for t, a in enumerate(warm):
+        seconds = envs["1w"].step(a)[4]["step_seconds"].numpy()
+        if t >= len(warm) // 2:
+            costs += seconds
+    slots = balanced_slots(costs, 2)
+    envs["2w"] = make(workers=2)
+    envs["2w-balanced"] = make(workers=len(slots), worker_slots=slots)
+    for name in ("2w", "2w-balanced"):
+        for a in warm:
+            envs[name].step(a)
+    stats = {name: {"seconds": 0.0, "cpu_seconds": 0.0, "resets": 0} for name in envs}
+    for chunk in np.array_split(np.arange(len(timed)), ROUNDS):
+        for name, venv in envs.items():
+            pids = [r.proc.pid for r in venv._remotes]
+            t0, c0, w0 = time.perf_counter(), time.process_time(), sum(_cpu_seconds(p) for p in pids)
+            for i in chunk:
+                _, _, term, trunc, _ = venv.step(timed[i])
+                stats[name]["resets"] += int((term | trunc).sum())
+            stats[name]["seconds"] += time.perf_counter() - t0
+            stats[name]["cpu_seconds"] += time.process_time() - c0 + sum(_cpu_seconds(p) for p in pids) - w0
+    rows = []
+    for name, venv in envs.items():
+        n = venv.num_envs
+        rows.append({"row": f"vec-{obs_mode}-{name}", "steps": len(timed) * n, "vector_steps": len(timed),
+                     "num_envs": n, "workers": len(venv._remotes), "slot_tasks": list(venv.slots),
+                     "worker_slots": [g.tolist() for g in venv._groups],
+                     "slot_ms": (1000.0 * venv.mean_step_seconds()).round(3).tolist(),
+                     # the shared parent process counts in every row
+                     "peak_rss_mb": _peak_rss_mb() + sum(_peak_rss_mb(r.proc.pid) for r in venv._remotes),
+                     **stats[name]})
+    rows[0]["balance_costs_ms"] = (1000.0 * costs / max(1, len(warm) - len(warm) // 2)).round(3).tolist()
+    for venv in envs.values():
+        venv.close()
+    return rows
 
 
 # ----------------------------------------------------------------------------------------------
@@ -400,8 +437,7 @@ def _child(row: str, steps: int, out_dir: Path) -> list[dict]:
     if row == "ours-state":
         return [run_ours_state(steps)]
     if row.startswith("vec-"):
-        _, mode, w = row.split("-")
-        return [run_vector(mode, int(w.rstrip("w")), max(5, steps // VECTOR_STEP_DIVISOR))]
+        return run_vector(row.split("-")[1], max(2 * ROUNDS, steps // VECTOR_STEP_DIVISOR))
     if row == "fidelity":
         return [dict(row="fidelity", **run_fidelity(steps, out_dir))]
     raise ValueError(f"unknown benchmark row {row!r}; rows are {ROWS}")
@@ -442,9 +478,10 @@ def _summarise(rows: list[dict]) -> dict:
         if floor:
             goals["time_vs_floor"] = by["ours"]["x_floor_time"]
     for mode in ("state", "depth"):
-        one, two = by.get(f"vec-{mode}-1w"), by.get(f"vec-{mode}-2w")
-        if one and two:
-            goals[f"vec_{mode}_2w_vs_1w"] = two["steps_per_s"] / one["steps_per_s"]
+        one = by.get(f"vec-{mode}-1w")
+        for two in ("2w", "2w-balanced"):
+            if one and f"vec-{mode}-{two}" in by:
+                goals[f"vec_{mode}_{two.replace('-', '_')}_vs_1w"] = by[f"vec-{mode}-{two}"]["steps_per_s"] / one["steps_per_s"]
     if "fidelity" in by:
         goals["fidelity_fraction"] = by["fidelity"]["agree_fraction"]
     met = {}
@@ -481,6 +518,14 @@ def format_table(rows: list[dict], goals: dict) -> str:
                      f"tolerance where both see it {_pct(fid['head']['robot_agree_fraction'])} (head) / "
                      f"{_pct(fid['arm']['robot_agree_fraction'])} (arm); "
                      f"max qpos gap {fid['max_qpos_gap']:.2e}")
+    for r in rows:
+        if "balance_costs_ms" in r:
+            mode = r["row"].split("-")[1]
+            cost = ", ".join(f"{t} {c:.2f}" for t, c in zip(r["slot_tasks"], r["balance_costs_ms"], strict=True))
+            groups = {x["row"]: x["worker_slots"] for x in rows if x["row"].startswith(f"vec-{mode}-2w")}
+            lines.append("")
+            lines.append(f"vec-{mode}: slot ms per step in the 1-worker warm-up ({cost}); worker slots "
+                         + "; ".join(f"{k[len(f'vec-{mode}-'):]} {v}" for k, v in groups.items()))
     ours = next((r for r in rows if r["row"] == "ours"), None)
     if ours and "profile_ms_per_step" in ours:
         p = ours["profile_ms_per_step"]

@@ -51,7 +51,9 @@ def _row(name, steps_per_s, **extra):
 def test_summary_and_table_cover_every_goal():
     rows = [_row("stock", 20.0), _row("floor", 400.0), _row("ours", 200.0, resets=1,
                                                              profile_ms_per_step={"physics": 0.5, "python": 3.0}),
-            _row("ours-state", 300.0), _row("vec-state-1w", 100.0), _row("vec-state-2w", 190.0),
+            _row("ours-state", 300.0), _row("vec-state-1w", 100.0, slot_tasks=["main", "place"],
+                                             balance_costs_ms=[1.5, 4.0], worker_slots=[[0, 1]]),
+            _row("vec-state-2w", 190.0, worker_slots=[[0], [1]]), _row("vec-state-2w-balanced", 150.0, worker_slots=[[0], [1]]),
             _row("vec-depth-1w", 80.0), _row("vec-depth-2w", 120.0),
             {"row": "fidelity", "frames": 4, "tolerance_m": 0.02, "agree_fraction": 0.99, "max_qpos_gap": 0.0,
              "head": {"agree_fraction": 1.0, "robot_silhouette_changed": 0.0, "robot_agree_fraction": 1.0},
@@ -60,10 +62,13 @@ def test_summary_and_table_cover_every_goal():
     assert goals["speedup_vs_stock"]["value"] == pytest.approx(10.0) and goals["speedup_vs_stock"]["met"]
     assert goals["time_vs_floor"]["value"] == pytest.approx(2.0) and not goals["time_vs_floor"]["met"]
     assert goals["vec_state_2w_vs_1w"]["met"] and not goals["vec_depth_2w_vs_1w"]["met"]
+    assert goals["vec_state_2w_balanced_vs_1w"]["value"] == pytest.approx(1.5) and not goals["vec_state_2w_balanced_vs_1w"]["met"]
+    assert "vec_depth_2w_balanced_vs_1w" not in goals  # no such row
     assert goals["fidelity_fraction"]["target"] == GOALS["fidelity_fraction"] and goals["fidelity_fraction"]["met"]
     table = format_table(rows, goals)
     assert "| ours | 100 | 1 | 200.0 | 5.00 | – | 10.0 | 2.00 | 900 |" in table
     assert "| vec-state-2w | 100 | 0 | 190.0 |" in table
+    assert "vec-state: slot ms per step in the 1-worker warm-up (main 1.50, place 4.00); worker slots 2w [[0], [1]]" in table
     assert "Depth fidelity (4 frames" in table and "| time_vs_floor | 2.000 | ≤ 1.5 | NO |" in table
 
 

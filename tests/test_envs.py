@@ -292,8 +292,9 @@ def test_vector_env_in_process():
 
 
 def test_vector_env_two_workers_matches_in_process():
-    def run(workers):
-        cfg = EnvConfig(episodes="easy", difficulty="easy", tasks={"main": 1, "navigate": 1, "place": 1}, workers=workers)
+    def run(workers, slots=None):
+        cfg = EnvConfig(episodes="easy", difficulty="easy", tasks={"main": 1, "navigate": 1, "place": 1}, workers=workers,
+                        worker_slots=slots)
         venv = make_vector_env(cfg)
         venv.reset(seed=11)
         g = torch.Generator().manual_seed(0)
@@ -301,13 +302,49 @@ def test_vector_env_two_workers_matches_in_process():
         for _ in range(8):
             obs, r, term, trunc, info = venv.step(torch.rand(3, 10, generator=g) * 2 - 1)
             total.append(r)
+        secs = venv.mean_step_seconds()
         venv.close()
-        return torch.stack(total), obs
+        return torch.stack(total), obs, secs
 
-    r0, o0 = run(0)
-    r2, o2 = run(2)
+    r0, o0, _ = run(0)
+    r2, o2, _ = run(2)
     assert torch.allclose(r0, r2)
     assert all(torch.equal(o0[k], o2[k]) for k in o0)
+    # Explicit groups (here: place alone, as `balanced_slots` may deal it) change nothing but the dealing.
+    rb, ob, secs = run(2, [[0, 1], [2]])
+    assert torch.allclose(r0, rb)
+    assert all(torch.equal(o0[k], ob[k]) for k in o0)
+    assert secs.shape == (3,) and (secs > 0).all()
+
+
+def test_worker_slots_are_checked():
+    from hpd_rearrange.envs.vector import worker_groups
+
+    cfg = EnvConfig(tasks={"main": 2, "pick": 1}, workers=2)
+    assert [g.tolist() for g in worker_groups(cfg, 3)] == [[0, 2], [1]]  # round-robin
+    for slots, match in (([[0, 1, 2]], "1 groups, env.workers is 2"), ([[0, 1], [1, 2]], "exactly one group"),
+                         ([[0, 1], [3]], "exactly one group"), ([[0, 1, 2], []], "no group may be empty")):
+        with pytest.raises(ValueError, match=match):
+            worker_groups(EnvConfig(tasks=cfg.tasks, workers=2, worker_slots=slots), 3)
+
+
+def test_balanced_slots_is_the_best_partition():
+    import itertools
+
+    from hpd_rearrange.envs.vector import balanced_slots
+
+    # The default mix with random actions, measured (ms): place's frequent resets make it the costliest.
+    costs = [1.92, 1.81, 2.41, 2.15, 4.66, 2.37]
+    assert balanced_slots(costs, 2) == [[0, 1, 3, 5], [2, 4]]
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        n, k = int(rng.integers(1, 8)), int(rng.integers(1, 4))
+        c = rng.uniform(0.1, 5.0, n).tolist()
+        groups = balanced_slots(c, k)
+        assert sorted(i for g in groups for i in g) == list(range(n)) and len(groups) <= k
+        best = min(max(sum(c[i] for i in range(n) if a[i] == w) for w in range(k))
+                   for a in itertools.product(range(k), repeat=n))
+        assert max(sum(c[i] for i in g) for g in groups) == pytest.approx(best)
 
 
 def test_episode_truncates_at_its_horizon():

@@ -3,12 +3,13 @@
 The mix is `EnvConfig.tasks` (instances per task); slots are ordered by task id (main first), and
 `task_index[k]` is slot k's task id. Returns batched torch tensors (see `make_vector_env`).
 
-CPU: the instances are dealt round-robin into `workers` groups (slot k to worker k mod K), each
-stepped in its own process; dealt, not cut into contiguous runs, so that the short-horizon
-sub-skills, whose frequent resets (scene rebuilds) dominate a worker's time, spread over the
-workers instead of all landing on the last one, which every vector step waits for
+CPU: the instances are dealt into `workers` groups, each stepped in its own process
 (multiprocessing `spawn` context: `fork` deadlocks SAPIEN's render workers); `workers=0` steps
-them all in this process. Episodes auto-reset on the same step: for a finished slot `obs` is the
+them all in this process. Every vector step waits for the busiest worker, so the dealing matters:
+by default round-robin (slot k to worker k mod K), so that the short-horizon sub-skills, whose
+frequent resets dominate a worker's time, spread over the workers instead of all landing on the
+last one; `worker_slots` gives the groups explicitly, e.g. from `balanced_slots` applied to the
+per-slot step times this env measures (`mean_step_seconds`). Episodes auto-reset on the same step: for a finished slot `obs` is the
 first observation of its next episode and `info["final_obs"]` holds the last one of the finished
 episode; `info` values other than `final_obs` are those of the step that ended it.
 `info["step_seconds"]` is each slot's wall time for the step (its auto-reset included), which shows
@@ -44,6 +45,63 @@ def expand_tasks(cfg: EnvConfig) -> list[str]:
     if not slots:
         raise ValueError("env.tasks asks for no environment instances")
     return slots
+
+
+def worker_groups(cfg: EnvConfig, num_envs: int) -> list[np.ndarray]:
+    """The slots each worker process steps: `cfg.worker_slots` (checked) or round-robin."""
+    if cfg.worker_slots is None:
+        k = min(cfg.workers, num_envs)
+        return [np.arange(w, num_envs, k) for w in range(k)]
+    groups = [list(g) for g in cfg.worker_slots]
+    if len(groups) != cfg.workers:
+        raise ValueError(f"env.worker_slots has {len(groups)} groups, env.workers is {cfg.workers}: one group per worker")
+    flat = sorted(k for g in groups for k in g)
+    if flat != list(range(num_envs)) or not all(groups):
+        raise ValueError(f"env.worker_slots={cfg.worker_slots}: every slot 0..{num_envs - 1} must be in exactly one "
+                         "group, and no group may be empty")
+    return [np.array(sorted(g)) for g in groups]
+
+
+def balanced_slots(costs, workers: int) -> list[list[int]]:
+    """Slots dealt over `workers` so that the busiest worker's summed cost is least.
+
+    `costs[k]` is slot k's time per vector step (e.g. `MultiTaskVecEnv.mean_step_seconds()`). Exact
+    (branch and bound over the slots, most costly first) for the mixes this env is run with; at
+    most `workers` groups, each sorted, ordered by their first slot.
+    """
+    costs = [float(c) for c in costs]
+    k = max(1, min(int(workers), len(costs)))
+    order = sorted(range(len(costs)), key=lambda i: -costs[i])
+    # Longest-first greedy: a good first bound, and the answer when the search is cut short.
+    loads, assign = [0.0] * k, [0] * len(costs)
+    for i in order:
+        w = min(range(k), key=lambda j: loads[j])
+        loads[w] += costs[i]
+        assign[i] = w
+    best = [max(loads), list(assign)]
+    budget = [200_000]  # search nodes
+
+    def search(pos: int, loads: list[float], assign: list[int]) -> None:
+        if budget[0] <= 0:
+            return
+        budget[0] -= 1
+        if pos == len(order):
+            if max(loads) < best[0] - 1e-12:
+                best[0], best[1] = max(loads), list(assign)
+            return
+        i, seen = order[pos], set()
+        for w in range(k):
+            if loads[w] in seen or loads[w] + costs[i] >= best[0] - 1e-12:
+                continue  # equal loads are interchangeable; a bound no better than the best prunes
+            seen.add(loads[w])
+            loads[w] += costs[i]
+            assign[i] = w
+            search(pos + 1, loads, assign)
+            loads[w] -= costs[i]
+
+    search(0, [0.0] * k, [0] * len(costs))
+    groups = [sorted(i for i in range(len(costs)) if best[1][i] == w) for w in range(k)]
+    return sorted((g for g in groups if g), key=lambda g: g[0])
 
 
 def _env_kwargs(cfg: EnvConfig) -> dict:
@@ -174,6 +232,7 @@ class MultiTaskVecEnv:
         self.task_names = TASK_NAMES
         self.num_envs = len(self.slots)
         self.task_index = torch.tensor([TASK_NAMES.index(t) for t in self.slots], dtype=torch.long)
+        self._seconds, self._steps = np.zeros(self.num_envs), 0
         kwargs = _env_kwargs(cfg)
         from .gym_env import ACTION_SPACE, observation_space
 
@@ -185,8 +244,8 @@ class MultiTaskVecEnv:
         else:
             self._local = None
             ctx = mp.get_context("spawn")
-            k_workers = min(cfg.workers, self.num_envs)
-            self._groups = [np.arange(w, self.num_envs, k_workers) for w in range(k_workers)]
+            self._groups = worker_groups(cfg, self.num_envs)
+            k_workers = len(self._groups)
             # Results arrive worker by worker; this puts them back in slot order.
             self._inverse = np.argsort(np.concatenate(self._groups), kind="stable")
             lp = lavapipe_threads(k_workers)
@@ -216,6 +275,10 @@ class MultiTaskVecEnv:
         out = np.concatenate(parts)
         return out if self._local is not None else out[self._inverse]
 
+    def mean_step_seconds(self) -> np.ndarray:
+        """Each slot's mean wall time per step (auto-resets included) since the env was made."""
+        return self._seconds / max(1, self._steps)
+
     def reset(self, seed: int | None = None) -> dict:
         seeds = [None if seed is None else seed + k for k in range(self.num_envs)]
         results = self._run("reset", self._split(seeds))
@@ -228,6 +291,8 @@ class MultiTaskVecEnv:
                              f"got {action.shape}")
         results = self._run("step", self._split(action))
         obs, reward, term, trunc, info = (self._merge([r[i] for r in results]) for i in range(5))
+        self._seconds += info["step_seconds"]
+        self._steps += 1
         info = {k: _torch(v) for k, v in info.items()}
         info["task_index"] = self.task_index.clone()
         # The stage oracle only speaks for main-task slots.
