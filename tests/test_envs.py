@@ -286,6 +286,11 @@ def test_vector_env_in_process():
         assert info["relevance"][:2].sum(-1).tolist() == [1.0, 1.0]
         assert info["relevance"][2:].abs().sum() == 0
         assert info["final_obs"]["joint"].shape == (4, 7)
+        done = term | trunc
+        for k in obs:  # final_obs is the observation itself wherever no episode ended
+            assert torch.equal(info["final_obs"][k][~done], obs[k][~done]), k
+        if done[3]:  # place let go: its last observation holds nothing, its next episode starts holding
+            assert info["final_obs"]["is_holding"][3] == 0 and obs["is_holding"][3] == 1
     assert ended >= 1  # place released its object: failure, auto-reset
     assert bool(info["episode_length"].max() >= 1) or ended
     venv.close()
@@ -301,7 +306,7 @@ def test_vector_env_two_workers_matches_in_process():
         total = []
         for _ in range(8):
             obs, r, term, trunc, info = venv.step(torch.rand(3, 10, generator=g) * 2 - 1)
-            total.append(r)
+            total.append(torch.cat([r, info["final_obs"]["is_holding"][:, 0], info["final_obs"]["ee_pos"].flatten()]))
         secs = venv.mean_step_seconds()
         venv.close()
         return torch.stack(total), obs, secs

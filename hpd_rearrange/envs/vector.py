@@ -127,7 +127,10 @@ class EnvGroup:
         return _stack(obs), _pack_info(infos)
 
     def step(self, actions: np.ndarray):
-        out_obs, final_obs, rewards, terms, truncs, infos = [], [], [], [], [], []
+        """One step of every instance. `info["final_obs"]` holds the last observations of the episodes
+        that ended (rows `info["final_slots"]` of this group) only: elsewhere it equals `obs`, and
+        leaving it out halves what a depth-mode worker sends (`MultiTaskVecEnv.step` fills it in)."""
+        out_obs, final_obs, final_slots, rewards, terms, truncs, infos = [], [], [], [], [], [], []
         ep_ret = np.zeros(len(self.envs))
         ep_len = np.zeros(len(self.envs), dtype=np.int64)
         ep_success = np.zeros(len(self.envs), dtype=bool)
@@ -137,8 +140,9 @@ class EnvGroup:
             obs, r, term, trunc, info = env.step(actions[k])
             self._returns[k] += r
             self._lengths[k] += 1
-            final_obs.append(obs)
             if term or trunc:
+                final_obs.append(obs)
+                final_slots.append(k)
                 ep_ret[k], ep_len[k], ep_success[k] = self._returns[k], self._lengths[k], bool(info["success"])
                 self._returns[k], self._lengths[k] = 0.0, 0
                 obs, _ = env.reset()
@@ -149,8 +153,8 @@ class EnvGroup:
             truncs.append(trunc)
             infos.append(info)
         info = _pack_info(infos)
-        info.update(final_obs=_stack(final_obs), episode_return=ep_ret, episode_length=ep_len, episode_success=ep_success,
-                    step_seconds=seconds)
+        info.update(final_obs=_stack(final_obs) if final_obs else {}, final_slots=np.array(final_slots, dtype=np.int64),
+                    episode_return=ep_ret, episode_length=ep_len, episode_success=ep_success, step_seconds=seconds)
         return _stack(out_obs), np.array(rewards, np.float32), np.array(terms), np.array(truncs), info
 
     def close(self):
@@ -246,8 +250,6 @@ class MultiTaskVecEnv:
             ctx = mp.get_context("spawn")
             self._groups = worker_groups(cfg, self.num_envs)
             k_workers = len(self._groups)
-            # Results arrive worker by worker; this puts them back in slot order.
-            self._inverse = np.argsort(np.concatenate(self._groups), kind="stable")
             lp = lavapipe_threads(k_workers)
             self._remotes = [_Remote(ctx, [self.slots[k] for k in g], kwargs, lp) for g in self._groups]
             for r in self._remotes:
@@ -272,8 +274,23 @@ class MultiTaskVecEnv:
         """Per-worker results (arrays or dicts of arrays) → one, in slot order."""
         if isinstance(parts[0], dict):
             return {k: self._merge([p[k] for p in parts]) for k in parts[0]}
-        out = np.concatenate(parts)
-        return out if self._local is not None else out[self._inverse]
+        if self._local is not None:
+            return parts[0]
+        out = np.empty((self.num_envs, *parts[0].shape[1:]), dtype=parts[0].dtype)
+        for g, part in zip(self._groups, parts, strict=True):
+            out[g] = part
+        return out
+
+    def _final_obs(self, obs: dict, infos: list[dict]) -> dict:
+        """The full `final_obs` batch: `obs`, with the rows of the episodes that ended replaced."""
+        final = {k: v.copy() for k, v in obs.items()}
+        groups = self._groups if self._local is None else [np.arange(self.num_envs)]
+        for g, info in zip(groups, infos, strict=True):
+            rows = g[info.pop("final_slots")]
+            part = info.pop("final_obs")
+            for k in final if len(rows) else ():
+                final[k][rows] = part[k]
+        return final
 
     def mean_step_seconds(self) -> np.ndarray:
         """Each slot's mean wall time per step (auto-resets included) since the env was made."""
@@ -290,7 +307,10 @@ class MultiTaskVecEnv:
             raise ValueError(f"action must have shape ({self.num_envs}, {self.single_action_space.shape[0]}), "
                              f"got {action.shape}")
         results = self._run("step", self._split(action))
-        obs, reward, term, trunc, info = (self._merge([r[i] for r in results]) for i in range(5))
+        obs = self._merge([r[0] for r in results])
+        final_obs = self._final_obs(obs, [r[4] for r in results])
+        reward, term, trunc, info = (self._merge([r[i] for r in results]) for i in range(1, 5))
+        info["final_obs"] = final_obs
         self._seconds += info["step_seconds"]
         self._steps += 1
         info = {k: _torch(v) for k, v in info.items()}
