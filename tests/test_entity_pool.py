@@ -63,6 +63,20 @@ def test_reused_episode_matches_a_fresh_build(task):
     fresh_env.close()
 
 
+@pytest.mark.render
+def test_reused_episode_renders_the_same_depth():
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (6, 10)).astype(np.float32)
+    env = make_env("main", episodes="hard", obs_mode="depth", camera_size=32)
+    first = _rollout(env, 5, actions)
+    _rollout(env, 60, actions[:2])
+    again = _rollout(env, 5, actions)
+    assert env.unwrapped._pool.reused > 0
+    assert first[0]["head_depth"].std() > 0.05  # the apartment is in view
+    _assert_same(first, again)
+    env.close()
+
+
 def test_scene_does_not_grow_with_resets():
     env = make_env("main", episodes="easy")
     env.reset(seed=0, options={"episode_index": 0})

@@ -102,8 +102,12 @@ class EntityPool:
         return entry[1]
 
     def detach_all(self, scene) -> None:
-        """Take every attached entry's entities out of the scene; they stay pooled."""
-        for key in reversed(self._attached):
+        """Take every attached entry's entities out of the scene; they stay pooled.
+
+        In attach order: PhysX hands freed internal slots out again in an order that follows the
+        removals, and the slot order decides the solver's order; removed in reverse, a repeated
+        episode drifted from its first run by ~5e-7 m within a few steps."""
+        for key in self._attached:
             entry = self._entries[key]
             entry[2] = [detach(scene, obj) for obj in entry[0]]
         self._attached = []
