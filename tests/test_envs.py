@@ -376,3 +376,16 @@ def test_envs_package_imports_without_the_simulator():
             "import hpd_rearrange.policy, hpd_rearrange.algos; "
             "assert 'mani_skill' not in sys.modules and 'sapien' not in sys.modules, 'simulator imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_speed_vec_cli_reports_slot_costs_and_a_balanced_dealing(capsys):
+    import json
+
+    from hpd_rearrange.envs.__main__ import main
+
+    assert main(["speed-vec", "--workers", "0", "--steps", "3", "--episodes", "easy"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["slot_tasks"] == ["main", "main", "navigate", "pick", "place", "open"]
+    assert len(out["slot_ms"]) == 6 and min(out["slot_ms"]) > 0
+    assert out["balanced_worker_slots"] == [[0, 1, 2, 3, 4, 5]]  # one worker: every slot
+    assert out["env_steps"] == 18 and out["env_steps_per_s"] > 0

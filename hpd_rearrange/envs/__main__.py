@@ -59,7 +59,7 @@ def _cmd_speed_vec(args) -> int:
     import torch
 
     from .config import EnvConfig
-    from .vector import make_vector_env
+    from .vector import balanced_slots, make_vector_env
 
     cfg = EnvConfig(episodes=args.episodes, difficulty=None, obs_mode=args.obs_mode, workers=args.workers)
     venv = make_vector_env(cfg)
@@ -72,9 +72,13 @@ def _cmd_speed_vec(args) -> int:
         a[:, 9] = 1.0  # keep holding, as in `speed`
         venv.step(a)
     dt = time.perf_counter() - t0
+    slot_seconds = venv.mean_step_seconds()
     print(json.dumps({"vector": True, "workers": args.workers, "num_envs": venv.num_envs, "obs_mode": args.obs_mode,
                       "env_steps": args.steps * venv.num_envs, "seconds": round(dt, 2),
-                      "env_steps_per_s": round(args.steps * venv.num_envs / dt, 1)}))
+                      "env_steps_per_s": round(args.steps * venv.num_envs / dt, 1),
+                      # per-slot cost and the dealing that balances it (`env.worker_slots`)
+                      "slot_tasks": venv.slots, "slot_ms": [round(1000 * float(x), 3) for x in slot_seconds],
+                      "balanced_worker_slots": balanced_slots(slot_seconds, max(1, args.workers))}))
     venv.close()
     return 0
 
