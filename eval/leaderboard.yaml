@@ -12,9 +12,9 @@ rows:
     policy: oracle
     seeds: 1
     note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (17 min on 2 CPU cores). The expert is
-      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 32 of the
-      300 episodes took a different number of steps (20 of them by at most 5, one by 229), with the same successes;
-      an earlier run of the same expert lost hard 166
+      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 54 of the
+      300 episodes took a different number of steps (35 of them by at most 5, at most 229) and two swapped outcome
+      (hard 99 solved, hard 118 timed out); earlier runs of the same expert lost hard 166
   - id: random
     name: Random policy
     policy: random
