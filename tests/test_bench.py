@@ -133,16 +133,23 @@ def test_depth_fast_path_equals_maniskill_sensor_path():
     from hpd_rearrange.envs.robot import CAMERA_FAR, CAMERA_NEAR
 
     env = make_env("main", episodes="easy", obs_mode="depth")
-    env.reset(seed=0)
     u = env.unwrapped
+
+    def assert_generic_path_agrees(obs):
+        images = u._get_obs_sensor_data()  # ManiSkill's generic sensor path on the same state
+        for key, cam in (("head_depth", "fetch_head"), ("arm_depth", "fetch_hand")):
+            d = images[cam]["depth"].float() / 1000.0
+            d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
+            assert np.array_equal(obs[key], d.permute(0, 3, 1, 2)[0].numpy())
+
+    obs, _ = env.reset(seed=0)
+    assert_generic_path_agrees(obs)  # the first observation (rendered during the reset)
+    obs, _ = env.reset(options={"episode_index": 3})  # a pooled reset into another apartment
+    assert_generic_path_agrees(obs)
     rng = np.random.default_rng(0)
     for _ in range(5):
         obs, *_ = env.step(rng.uniform(-1, 1, 10).astype(np.float32))
-    images = u._get_obs_sensor_data()  # ManiSkill's generic sensor path on the same state
-    for key, cam in (("head_depth", "fetch_head"), ("arm_depth", "fetch_hand")):
-        d = images[cam]["depth"].float() / 1000.0
-        d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
-        assert np.array_equal(obs[key], d.permute(0, 3, 1, 2)[0].numpy())
+    assert_generic_path_agrees(obs)
     env.close()
 
 

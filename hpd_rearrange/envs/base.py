@@ -404,6 +404,9 @@ class RearrangeEnv(BaseEnv):
             self.agent.robot.set_qvel(self.agent.robot.get_qvel() * 0)
             self._reset_trackers(env_idx)
             self._task_initialize(env_idx)
+        # The start state is final: the first observation's renders run while ManiSkill resets the
+        # controllers and computes the info (nothing moves in between).
+        self._begin_render()
 
     def reset(self, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
