@@ -25,7 +25,7 @@ after the run (in the JSON and below the table) tell about.
 
 The table (Markdown) is printed and written with the JSON to `--out` (default `runs/bench`). Ratios
 are computed only within this run. Options: `--steps` (single-env steps per row; vector rows use
-steps/5 vector steps of 6 instances, after as many untimed ones), `--only` (a subset of rows), `--out`.
+2·steps/5 vector steps of 6 instances, after as many untimed ones), `--only` (a subset of rows), `--out`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_STEPS = 300
-VECTOR_STEP_DIVISOR = 5  # vector rows: steps / 5 vector steps of 6 instances each
+VECTOR_STEP_FRACTION = 0.4  # vector rows: 0.4 · steps vector steps of 6 instances (the noisiest rows)
 ROUNDS = 5  # ours/floor alternate in this many rounds
 ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity")  # vec-<mode>: three rows, see run_vector
 PHYSICS_SUBSTEPS = 5  # 100 Hz physics / 20 Hz control
@@ -437,7 +437,7 @@ def _child(row: str, steps: int, out_dir: Path) -> list[dict]:
     if row == "ours-state":
         return [run_ours_state(steps)]
     if row.startswith("vec-"):
-        return run_vector(row.split("-")[1], max(2 * ROUNDS, steps // VECTOR_STEP_DIVISOR))
+        return run_vector(row.split("-")[1], max(2 * ROUNDS, int(steps * VECTOR_STEP_FRACTION)))
     if row == "fidelity":
         return [dict(row="fidelity", **run_fidelity(steps, out_dir))]
     raise ValueError(f"unknown benchmark row {row!r}; rows are {ROWS}")
