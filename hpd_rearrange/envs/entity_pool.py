@@ -97,8 +97,7 @@ class EntityPool:
             entry[2] = None
             self.reused += 1
         self._entries[key] = entry  # most recently used last
-        self._attached.append(key)
-        self._evict()
+        self._attached.append(key)  # (only detach_all adds detached entries, so only it evicts)
         return entry[1]
 
     def detach_all(self, scene) -> None:

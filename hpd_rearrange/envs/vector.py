@@ -9,9 +9,11 @@ them all in this process. Every vector step waits for the busiest worker, so the
 by default round-robin (slot k to worker k mod K), so that the short-horizon sub-skills, whose
 frequent resets dominate a worker's time, spread over the workers instead of all landing on the
 last one; `worker_slots` gives the groups explicitly, e.g. from `balanced_slots` applied to the
-per-slot step times this env measures (`mean_step_seconds`). Episodes auto-reset on the same step: for a finished slot `obs` is the
-first observation of its next episode and `info["final_obs"]` holds the last one of the finished
-episode; `info` values other than `final_obs` are those of the step that ended it.
+per-slot step times this env measures (`mean_step_seconds`).
+
+Episodes auto-reset on the same step: for a finished slot `obs` is the first observation of its
+next episode and `info["final_obs"]` holds the last one of the finished episode; `info` values
+other than `final_obs` are those of the step that ended it.
 `info["step_seconds"]` is each slot's wall time for the step (its auto-reset included), which shows
 what a vector step waits for.
 
@@ -288,8 +290,9 @@ class MultiTaskVecEnv:
         for g, info in zip(groups, infos, strict=True):
             rows = g[info.pop("final_slots")]
             part = info.pop("final_obs")
-            for k in final if len(rows) else ():
-                final[k][rows] = part[k]
+            if len(rows):
+                for k in final:
+                    final[k][rows] = part[k]
         return final
 
     def mean_step_seconds(self) -> np.ndarray:
