@@ -1,4 +1,4 @@
-# SSD on the pure-torch toy rearrangement (hpd_rearrange/algos/toy_envs.py): no simulator, a few
+# SSD on the pure-torch toy rearrangement (hpd_rearrange/toy_envs.py): no simulator, a few
 # CPU minutes. The same trainer, logs and checkpoints as the real configs, with a small recurrent
 # core and faster PPO settings suited to the toy; for checking a set-up, not for results.
 env_kind: toy

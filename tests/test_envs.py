@@ -378,6 +378,17 @@ def test_envs_package_imports_without_the_simulator():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+def test_learners_do_not_import_the_simulator_package():
+    """algos/ and policy/ depend on the simulator-free contract, never on hpd_rearrange.envs."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import hpd_rearrange.algos, hpd_rearrange.policy, hpd_rearrange.algos.sac; "
+            "bad = sorted(m for m in sys.modules if m.startswith('hpd_rearrange.envs')); "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
 def test_speed_vec_cli_reports_slot_costs_and_a_balanced_dealing(capsys):
     import json
 

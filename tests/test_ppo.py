@@ -8,8 +8,8 @@ import torch
 
 from hpd_rearrange.algos import PPOConfig, RecurrentPPO, RolloutCollector, RolloutStorage
 from hpd_rearrange.algos.ppo import linear_schedule, task_mean
-from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
 from hpd_rearrange.envs.config import EnvConfig
+from hpd_rearrange.toy_envs import ToyEnvConfig, make_toy_env
 from tests.toy_envs import obs_space, one_thread, small_policy
 
 

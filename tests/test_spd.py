@@ -11,9 +11,9 @@ import torch
 from hpd_rearrange.algos import FinetuneConfig, PPOConfig, RecurrentPPO, RolloutCollector, RolloutStorage
 from hpd_rearrange.algos.sac import SAC, Batch, SACConfig, SquashedGaussianActor
 from hpd_rearrange.algos.spd import residual_reward, spd_policy_loss, spd_ppo_reward, spd_q_target
-from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
 from hpd_rearrange.envs.config import EnvConfig
 from hpd_rearrange.policy import distributions as D
+from hpd_rearrange.toy_envs import ToyEnvConfig, make_toy_env
 from tests.toy_envs import one_thread, small_policy
 
 

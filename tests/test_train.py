@@ -140,7 +140,7 @@ def test_depth_mode_trains_with_the_resnet_encoder(tmp_path):
 def test_the_default_env_kind_builds_the_simulator_vector_env(tmp_path, monkeypatch):
     """env_kind=maniskill (the default) calls hpd_rearrange.envs.make_vector_env(cfg.env)."""
     import hpd_rearrange.envs as envs
-    from hpd_rearrange.algos.toy_envs import ToyEnvConfig, make_toy_env
+    from hpd_rearrange.toy_envs import ToyEnvConfig, make_toy_env
 
     calls = []
 

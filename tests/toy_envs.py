@@ -1,5 +1,5 @@
 """Test helpers: small observation spaces and policies (the toy envs themselves live in
-hpd_rearrange.algos.toy_envs because the trainer uses them at runtime)."""
+hpd_rearrange.toy_envs because the trainer uses them at runtime)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from hpd_rearrange.algos.toy_envs import STATE_SHAPES
 from hpd_rearrange.policy import PolicyConfig, RecurrentActorCritic
+from hpd_rearrange.toy_envs import STATE_SHAPES
 
 
 @contextlib.contextmanager
@@ -50,8 +50,8 @@ class ReachBanditVecEnv:
     so R⁺ = reward − prior_reward is the part a prior that ignores y would miss."""
 
     def __init__(self, num_envs: int = 16, seed: int = 0):
-        from hpd_rearrange.algos.toy_envs import ACTION_DIM
         from hpd_rearrange.envs.config import TASK_NAMES
+        from hpd_rearrange.toy_envs import ACTION_DIM
 
         self.num_envs = num_envs
         self.task_names = TASK_NAMES

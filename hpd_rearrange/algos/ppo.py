@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from ..envs.config import TASK_NAMES
+from ..contract import TASK_NAMES
 from ..policy import RecurrentActorCritic
 from ..policy import distributions as D
 from .spd import FinetuneConfig

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..envs.config import TASK_NAMES
+from ..contract import TASK_NAMES
 
 METHODS = ("none", "spd", "rl", "rl_kl")
 

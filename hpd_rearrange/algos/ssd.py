@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..envs.config import SUBSKILLS, TASK_NAMES
+from ..contract import SUBSKILLS, TASK_NAMES
 from ..policy import RecurrentActorCritic
 from ..policy.distributions import kl_per_dim
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-TASK_NAMES = ("main", "navigate", "pick", "place", "open")  # task id = index; sub-skills are 1..4
-SUBSKILLS = TASK_NAMES[1:]
+from ..contract import SUBSKILLS, TASK_NAMES  # noqa: F401 - re-exported for the env modules
 
 
 @dataclass

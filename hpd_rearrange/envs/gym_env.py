@@ -16,8 +16,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from .config import TASK_NAMES
-from .robot import ACTION_DIM, CAMERA_FAR, CAMERA_NEAR
+from ..contract import ACTION_DIM, DEPTH_KEYS, STATE_SHAPES
+from .robot import CAMERA_FAR, CAMERA_NEAR
 from .tasks import TASK_ENV_IDS
 
 POSITION_BOUND = 30.0  # metres
@@ -25,16 +25,14 @@ POSITION_BOUND = 30.0  # metres
 
 def observation_space(obs_mode: str, camera_size: int) -> spaces.Dict:
     # Positions are bounded by the apartment (at most ~12 m across) and the arm's reach.
-    s = {
-        "joint": spaces.Box(-2 * np.pi, 2 * np.pi, (7,), np.float32),
-        "ee_pos": spaces.Box(-3.0, 3.0, (3,), np.float32),
-        "is_holding": spaces.Box(0.0, 1.0, (1,), np.float32),
-        "obj_start": spaces.Box(-POSITION_BOUND, POSITION_BOUND, (6,), np.float32),
-        "goal": spaces.Box(-POSITION_BOUND, POSITION_BOUND, (6,), np.float32),
-        "task_id": spaces.Box(0.0, 1.0, (len(TASK_NAMES),), np.float32),
-    }
+    bounds = {"joint": 2 * np.pi, "ee_pos": 3.0, "is_holding": (0.0, 1.0), "obj_start": POSITION_BOUND,
+              "goal": POSITION_BOUND, "task_id": (0.0, 1.0)}
+    s = {}
+    for key, size in STATE_SHAPES.items():  # the shared contract fixes keys and sizes
+        low, high = bounds[key] if isinstance(bounds[key], tuple) else (-bounds[key], bounds[key])
+        s[key] = spaces.Box(low, high, (size,), np.float32)
     if obs_mode == "depth":
-        for key in ("head_depth", "arm_depth"):
+        for key in DEPTH_KEYS:
             s[key] = spaces.Box(CAMERA_NEAR, CAMERA_FAR, (1, camera_size, camera_size), np.float32)
     return spaces.Dict(s)
 

@@ -40,11 +40,11 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs import Pose
 
+from ..contract import ACTION_DIM, GRASP_DIM  # noqa: F401 - re-exported for the env modules
+
 ROBOT_UID = "fetch_hpd"
 ARM_DELTA = 0.1  # rad per control step at |action| = 1
 BASE_LIMITS = ((-1.0, -math.pi), (1.0, math.pi))  # (forward m/s, yaw rad/s) lower, upper
-ACTION_DIM = 10
-GRASP_DIM = 9
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
               "forearm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")

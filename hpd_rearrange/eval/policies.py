@@ -28,13 +28,12 @@ import numpy as np
 import torch
 
 from ..config import ConfigError, from_dict
-from ..envs.config import TASK_NAMES
+from ..contract import ACTION_DIM, TASK_NAMES
 from ..train.checkpoint import CheckpointError, check_architecture, load_checkpoint, load_weights
 from .splits import file_sha256
 
 POLICY_KINDS = ("random", "oracle", "checkpoint")
 MAIN_TASK = TASK_NAMES.index("main")
-ACTION_DIM = 10
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,9 @@ from ..algos.ppo import PPOConfig
 from ..algos.sac import SACConfig
 from ..algos.spd import FinetuneConfig
 from ..algos.ssd import SSDConfig
-from ..algos.toy_envs import ToyEnvConfig
 from ..envs.config import EnvConfig
 from ..policy.config import PolicyConfig
+from ..toy_envs import ToyEnvConfig
 
 
 @dataclass

@@ -18,7 +18,7 @@ import torch
 from ..algos.rollout import EpisodeRecord, check_finite
 from ..algos.sac import SAC, ReplayBuffer, SquashedGaussianActor
 from ..config import to_dict
-from ..envs.config import TASK_NAMES
+from ..contract import TASK_NAMES
 from ..io_utils import atomic_write_text
 from . import distributed as dist_utils
 from .checkpoint import (

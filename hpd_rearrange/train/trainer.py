@@ -23,11 +23,12 @@ import numpy as np
 import torch
 
 from ..algos import RecurrentPPO, RolloutCollector, RolloutStorage
-from ..algos.toy_envs import make_toy_env
 from ..config import to_dict
-from ..envs.config import SUBSKILLS, TASK_NAMES, EnvConfig
+from ..contract import SUBSKILLS, TASK_NAMES
+from ..envs.config import EnvConfig
 from ..io_utils import atomic_write_bytes, atomic_write_text
 from ..policy import RecurrentActorCritic
+from ..toy_envs import make_toy_env
 from . import distributed as dist_utils
 from .checkpoint import (
     CheckpointError,

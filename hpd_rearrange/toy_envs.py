@@ -35,10 +35,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..envs.config import TASK_NAMES, EnvConfig
-
-ACTION_DIM = 10
-STATE_SHAPES = {"joint": 7, "ee_pos": 3, "is_holding": 1, "obj_start": 6, "goal": 6, "task_id": len(TASK_NAMES)}
+from .contract import ACTION_DIM, STATE_SHAPES, TASK_NAMES
+from .envs.config import EnvConfig
 
 
 @dataclass

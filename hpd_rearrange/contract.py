@@ -1,0 +1,19 @@
+"""The contract between environments and learners, with no simulator behind it.
+
+Environments (the ManiSkill tasks, the toy envs), the learners and the evaluator all agree on
+these: the task ids (index into `TASK_NAMES`; sub-skills are 1..4), the action's size and its
+grasp dimension, and the state observation's keys and sizes. Everything here is plain Python so
+that `algos/` and `policy/` never import the simulator package.
+"""
+
+from __future__ import annotations
+
+TASK_NAMES = ("main", "navigate", "pick", "place", "open")  # task id = index
+SUBSKILLS = TASK_NAMES[1:]
+
+ACTION_DIM = 10  # 7 arm joint deltas, 2 base (forward, yaw rate), 1 grasp
+GRASP_DIM = 9
+
+# State observation entries (every obs_mode has them; depth mode adds head_depth / arm_depth).
+STATE_SHAPES = {"joint": 7, "ee_pos": 3, "is_holding": 1, "obj_start": 6, "goal": 6, "task_id": len(TASK_NAMES)}
+DEPTH_KEYS = ("head_depth", "arm_depth")
