@@ -9,11 +9,14 @@ Any dataclass tree works (the trainer's `TrainConfig` is one). Rules:
 - Overrides are `dotted.key=value` with the value parsed as YAML (`ppo.lr=1e-4`,
   `env.tasks={main: 4}`, `ssd.subskills=[pick,place]`, `policy.resnet=null`).
 - Floats written `1e-4` (which YAML 1.1 reads as a string) are accepted for float fields.
+- `from_dict(..., exact=True)` is the loader of JSON data files (scene and episode specs): there a
+  number must be a JSON number (no strings, no `3.0` for an int field); ints stay valid floats.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -35,8 +38,11 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
-def _coerce(tp: Any, value: Any, where: str) -> Any:
-    """Check `value` against the annotation `tp` (converting where lossless) or raise ConfigError."""
+def _coerce(tp: Any, value: Any, where: str, exact: bool = False) -> Any:
+    """Check `value` against the annotation `tp` (converting where lossless) or raise ConfigError.
+
+    With `exact`, numbers are not parsed from strings and floats are not taken for ints.
+    """
     origin = typing.get_origin(tp)
     if tp is Any:
         return value
@@ -51,9 +57,11 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _coerce(arg, value, where)
+                return _coerce(arg, value, where, exact)
             except ConfigError as e:
-                errors.append(str(e))
+                errors.append(e)
+        if len(errors) == 1:  # `X | None`: X's own error names the exact field that is wrong
+            raise errors[0]
         raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
     if origin is typing.Literal:
         if value not in typing.get_args(tp):
@@ -62,12 +70,13 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a mapping for {tp.__name__}, got {value!r}")
-        return _build(tp, value, where)
+        return _build(tp, value, where, exact)
     if origin in (dict, Mapping) or tp is dict:
         kt, vt = typing.get_args(tp) or (Any, Any)
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
-        return {_coerce(kt, k, f"{where}.{k}"): _coerce(vt, v, f"{where}.{k}") for k, v in value.items()}
+        return {_coerce(kt, k, f"{where}.{k}", exact): _coerce(vt, v, f"{where}.{k}", exact)
+                for k, v in value.items()}
     if origin in (list, tuple, Sequence) or tp in (list, tuple):
         args = typing.get_args(tp)
         if isinstance(value, str | bytes) or not isinstance(value, Sequence):
@@ -75,9 +84,10 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(args) != len(value):
                 raise ConfigError(f"{where}: expected {len(args)} items, got {len(value)}: {value!r}")
-            return tuple(_coerce(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+            return tuple(_coerce(a, v, f"{where}[{i}]", exact)
+                         for i, (a, v) in enumerate(zip(args, value, strict=True)))
         et = args[0] if args else Any
-        items = [_coerce(et, v, f"{where}[{i}]") for i, v in enumerate(value)]
+        items = [_coerce(et, v, f"{where}[{i}]", exact) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple or tp is tuple else items
     if tp is bool:
         if isinstance(value, bool):
@@ -86,6 +96,8 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     if tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
+        if exact:
+            raise ConfigError(f"{where}: expected int, got {value!r}")
         if isinstance(value, float) and value.is_integer():
             return int(value)  # 1e6 written for an int field
         if isinstance(value, str):
@@ -99,7 +111,7 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
-        if isinstance(value, str):
+        if isinstance(value, str) and not exact:
             try:
                 return float(value)
             except ValueError:
@@ -116,25 +128,36 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     return value
 
 
-def _build(cls: type[T], data: Mapping, where: str) -> T:
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+@functools.cache
+def _schema(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
+    """(type hints, init fields) of a dataclass, resolved once per class (get_type_hints is slow)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls) if f.init}
+
+
+def _build(cls: type[T], data: Mapping, where: str, exact: bool = False) -> T:
+    hints, fields = _schema(cls)
     kwargs = {}
     for key, value in data.items():
         if key not in fields:
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{where}.{key}: unknown key (known keys of {cls.__name__}: {known})".lstrip("."))
-        kwargs[key] = _coerce(hints[key], value, f"{where}.{key}".lstrip("."))
+        kwargs[key] = _coerce(hints[key], value, f"{where}.{key}".lstrip("."), exact)
+    for key, f in fields.items():
+        if key not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"{where}.{key}: missing (a required field of {cls.__name__})".lstrip("."))
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where or cls.__name__}: {e}") from e
 
 
-def from_dict(cls: type[T], data: Mapping | None, source: str = "<dict>") -> T:
-    """Build `cls` from a nested mapping; `source` (a file name) prefixes every error."""
+def from_dict(cls: type[T], data: Mapping | None, source: str = "<dict>", *, exact: bool = False) -> T:
+    """Build `cls` from a nested mapping; `source` (a file name) prefixes every error.
+
+    `exact=True` for JSON data (see the module docstring): numbers must already be numbers.
+    """
     try:
-        return _build(cls, data or {}, "")
+        return _build(cls, data or {}, "", exact)
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}") from None
 

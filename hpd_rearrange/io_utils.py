@@ -1,12 +1,18 @@
-"""Small I/O helpers shared by every module that writes files: atomic writes and the data root."""
+"""Small I/O helpers shared by every module that writes files: atomic writes and the data root,
+and the command-line convention for bad input (`CliParser`, `cli_error`): one line
+`error: <message>` on stderr and exit status 2, no traceback, before any work is done."""
 
 from __future__ import annotations
 
+import argparse
 import gzip
 import io
 import os
+import sys
 import tempfile
 from pathlib import Path
+
+USAGE_ERROR = 2  # exit status for bad arguments or bad input files (argparse's own)
 
 
 def data_root() -> Path:
@@ -50,3 +56,74 @@ def gzip_bytes(data: bytes) -> bytes:
     with gzip.GzipFile(filename="", mode="wb", fileobj=buf, mtime=0, compresslevel=9) as gz:
         gz.write(data)
     return buf.getvalue()
+
+
+# -- command lines ---------------------------------------------------------------------------------
+
+def cli_error(message: object) -> int:
+    """Print `error: <message>` (one line) on stderr; returns the exit status USAGE_ERROR."""
+    text = " ".join(str(message).split())
+    print(f"error: {text}", file=sys.stderr)
+    return USAGE_ERROR
+
+
+class CliParser(argparse.ArgumentParser):
+    """argparse with one-line errors: `error: <command>: <what is wrong>` and exit status 2.
+
+    Sub-command parsers made with `add_subparsers` are of this class too.
+    """
+
+    def error(self, message: str):
+        sys.exit(cli_error(f"{self.prog}: {message} (see --help)"))
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer ≥ 0 (seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 0, got {text!r}")
+    return value
+
+
+def output_file(text: str) -> Path:
+    """argparse type: a path a file can be written to (not a folder; no file where a folder belongs)."""
+    path = Path(text)
+    if not text or path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory, expected a file path")
+    _check_parents(path.parent, text)
+    return path
+
+
+def output_dir(text: str) -> Path:
+    """argparse type: a folder to write into (it may not exist yet, but it must not be a file)."""
+    path = Path(text)
+    if not text:
+        raise argparse.ArgumentTypeError("expected a folder path, got ''")
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, expected a folder")
+    _check_parents(path.parent, text)
+    return path
+
+
+def _check_parents(folder: Path, text: str) -> None:
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise argparse.ArgumentTypeError(f"{text!r}: {str(p)!r} is a file, not a folder")
+            if not os.access(p, os.W_OK):
+                raise argparse.ArgumentTypeError(f"{text!r}: folder {str(p)!r} is not writable")
+            return

@@ -118,3 +118,77 @@ def test_interrupted_write_keeps_the_old_file(tmp_path, monkeypatch):
         save_dataset(ds, target)
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.json.gz"]
+
+
+@pytest.mark.parametrize("field,value", [("pose", float("nan")), ("pose", float("-inf"))])
+def test_non_finite_numbers_are_refused(tmp_path, raw, field, value):
+    raw["episodes"][3]["target"][field] = [value] * 7
+    with pytest.raises(SpecError) as e:
+        load_dataset(_write(tmp_path / "nan.json.gz", raw))
+    msg = str(e.value)
+    assert "nan.json.gz" in msg and "hard_00003" in msg and "target.pose[0]" in msg and repr(value) in msg
+
+
+def test_non_finite_number_outside_the_episodes(tmp_path, raw):
+    raw["stats"]["rejection_rate"] = float("nan")
+    with pytest.raises(SpecError, match=r"s\.json\.gz: field 'stats\.rejection_rate' is nan"):
+        load_dataset(_write(tmp_path / "s.json.gz", raw))
+
+
+def test_robot_start_string_names_field_and_value(tmp_path, raw):
+    raw["episodes"][0]["robot_start"] = "abc"
+    with pytest.raises(SpecError) as e:
+        load_dataset(_write(tmp_path / "abc.json.gz", raw))
+    assert str(e.value).endswith("episode 'hard_00000': robot_start: expected a list, got 'abc'")
+
+
+def test_numbers_must_be_json_numbers(tmp_path, raw):
+    raw["episodes"][1]["robot_start"] = ["1.0", 2.0, 0.5]  # the config loader's lenient string → float is off
+    with pytest.raises(SpecError, match=r"hard_00001.*robot_start\[0\]: expected float, got '1.0'"):
+        load_dataset(_write(tmp_path / "str.json.gz", raw))
+    raw["episodes"][1]["robot_start"] = [1.0, 2.0, 0.5]
+    raw["episodes"][1]["index"] = 1.0
+    with pytest.raises(SpecError, match=r"hard_00001.*index: expected int, got 1\.0"):
+        load_dataset(_write(tmp_path / "int.json.gz", raw))
+
+
+def test_missing_field_in_an_optional_part(tmp_path, raw):
+    del raw["episodes"][2]["container"]["joint"]
+    with pytest.raises(SpecError, match=r"hard_00002.*container\.joint: missing"):
+        load_dataset(_write(tmp_path / "cj.json.gz", raw))
+
+
+def test_zero_episodes_and_directory(tmp_path, raw):
+    raw["episodes"] = []
+    with pytest.raises(SpecError, match=r"zero\.json\.gz: field 'episodes' is an empty list"):
+        load_dataset(_write(tmp_path / "zero.json.gz", raw))
+    with pytest.raises(SpecError, match="is a directory"):
+        load_dataset(tmp_path)
+
+
+@pytest.mark.parametrize("where,field,value", [
+    (("goal",), "receptacle", "sofa_9"),
+    (("target",), "receptacle", "bathtub_0"),
+    (("target",), "surface", "roof"),
+    (("distractors", 0), "receptacle", "piano_0"),
+    (("container",), "receptacle", "table_0"),  # exists, but is not articulated
+    (("container",), "link", "lid"),
+])
+def test_references_into_the_scene_are_checked(tmp_path, raw, where, field, value):
+    part = raw["episodes"][4]
+    for key in where:
+        part = part[key]
+    part[field] = value
+    p = _write(tmp_path / "ref.json.gz", raw)
+    load_dataset(p)  # the file itself is well formed ...
+    with pytest.raises(SpecError) as e:  # ... but names something its scene does not have
+        load_episodes(p)
+    dotted = ".".join(where[:1]) + (f"[{where[1]}]" if len(where) > 1 else "") + f".{field}"
+    msg = str(e.value)
+    assert "ref.json.gz" in msg and "hard_00004" in msg and f"'{dotted}'" in msg and repr(value) in msg
+
+
+def test_unknown_scene_id(tmp_path, raw):
+    raw["episodes"][9]["scene_id"] = "kitchen_7"
+    with pytest.raises(SpecError, match=r"sid\.json\.gz: episode 'hard_00009' field 'scene_id'.*'kitchen_7'"):
+        load_episodes(_write(tmp_path / "sid.json.gz", raw))

@@ -69,3 +69,16 @@ def test_oracle_solves_episodes_through_actions(split, index):
     if split == "hard":
         assert result["stages"]["opened"]
     json.dumps(result)  # the certification record is plain JSON
+
+
+@pytest.mark.parametrize("limit", ["0", "-3"])
+def test_certify_rejects_a_non_positive_limit_before_any_work(limit, tmp_path, capsys):
+    from hpd_rearrange.oracle.__main__ import main
+
+    out = tmp_path / "cert"
+    with pytest.raises(SystemExit) as e:
+        main(["certify", "--split", "easy", "--limit", limit, "--out", str(out)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "--limit" in err[0] and repr(limit) in err[0]
+    assert not out.exists()  # no 0-episode certification written

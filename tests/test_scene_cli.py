@@ -1,4 +1,4 @@
-"""`python -m hpd_rearrange.scenes show`: the map always, the rendered views where SAPIEN renders."""
+"""`python -m hpd_rearrange.scenes show`: the map always, the rendered overview where SAPIEN renders."""
 
 from __future__ import annotations
 
@@ -31,10 +31,11 @@ def test_show_index_out_of_range(tmp_path):
 
 
 @pytest.mark.render
-def test_show_renders_overview_and_robot_view(tmp_path):
-    paths = _show(tmp_path, "--difficulty", "hard")
+def test_show_renders_an_overview(tmp_path):
+    """The scene alone; an episode over its scene is `python -m hpd_rearrange.episodes show` (test_data_cli)."""
+    paths = _show(tmp_path)
     names = [p.rsplit("/", 1)[-1] for p in paths]
-    assert names == ["val_0003_map.png", "val_0003_view.png", "val_0003_robot.png"]
+    assert names == ["val_0003_map.png", "val_0003_view.png"]
     view = iio.imread(paths[1])
     assert view.shape == (768, 1024, 3)
     # Not a blank frame: the rendered apartment has many distinct shades.

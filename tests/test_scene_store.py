@@ -62,3 +62,27 @@ def test_unknown_scene_id_and_split():
         SceneStore().get("val_0999")
     with pytest.raises(ValueError, match="split"):
         scenes_dir("test")
+
+
+@pytest.mark.parametrize("path,value", [(("receptacles", 0, "pose", 0), float("nan")),
+                                        (("walls", 2, "half_size", 1), float("inf")),
+                                        (("generator", "config", "door_zone_depth"), float("nan"))])
+def test_non_finite_numbers_are_refused(tmp_path, path, value):
+    data = json.loads(generate_scene("val", 1).to_json())
+    part = data
+    for key in path[:-1]:
+        part = part[key]
+    part[path[-1]] = value
+    bad = tmp_path / "nan.json"
+    bad.write_text(json.dumps(data))  # json writes NaN / Infinity, and json reads them back
+    with pytest.raises(SpecError) as e:
+        load_scene_file(bad)
+    dotted = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in path).lstrip(".")
+    assert str(bad) in str(e.value) and "val_0001" in str(e.value) and f"'{dotted}'" in str(e.value)
+
+
+def test_scene_path_that_is_a_directory_and_a_bad_id(tmp_path):
+    with pytest.raises(SpecError, match="is a directory"):
+        load_scene_file(tmp_path)
+    with pytest.raises(SpecError, match="'kitchen_7'"):
+        SceneStore().get("kitchen_7")

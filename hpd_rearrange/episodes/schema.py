@@ -7,7 +7,8 @@ A dataset file is gzip-compressed JSON:
 
 Poses are world-frame `(x, y, z, qw, qx, qy, qz)`; an object's position is its bounding-box
 centre. Loading checks the gzip stream, the JSON, the format, the version, every field of every
-episode and every object kind, and names the file, the episode and the field on failure.
+episode (no NaN or infinite number anywhere) and every object kind, and names the file, the
+episode and the field on failure; `store.load_episodes` also checks every episode against its scene.
 """
 
 from __future__ import annotations
@@ -18,11 +19,9 @@ import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import dacite
-
 from ..io_utils import atomic_write_bytes, gzip_bytes
 from ..scenes.objects import OBJECT_KINDS
-from ..scenes.spec import SpecError, canonical_json
+from ..scenes.spec import SpecError, canonical_json, first_nonfinite, spec_from_dict
 
 EPISODE_SCHEMA_VERSION = 1
 DATASET_FORMAT = "hpd_rearrange.episodes"
@@ -107,9 +106,6 @@ class EpisodeDataset:
         return [e for e in self.episodes if difficulty is None or e.difficulty == difficulty]
 
 
-_DACITE = dacite.Config(strict=True, cast=[tuple])
-
-
 def episode_from_dict(data: dict, source: str, position: int) -> EpisodeSpec:
     eid = data.get("episode_id", f"#{position}") if isinstance(data, dict) else f"#{position}"
     where = f"{source}: episode {eid!r}"
@@ -117,10 +113,7 @@ def episode_from_dict(data: dict, source: str, position: int) -> EpisodeSpec:
         raise SpecError(f"{where}: must be a JSON object, got {type(data).__name__}")
     if data.get("version") != EPISODE_SCHEMA_VERSION:
         raise SpecError(f"{where}: field 'version' is {data.get('version')!r}, expected {EPISODE_SCHEMA_VERSION}")
-    try:
-        ep = dacite.from_dict(EpisodeSpec, data, config=_DACITE)
-    except dacite.DaciteError as e:
-        raise SpecError(f"{where}: {e}") from e
+    ep = spec_from_dict(EpisodeSpec, data, where)
     if ep.difficulty not in DIFFICULTIES:
         raise SpecError(f"{where}: field 'difficulty' is {ep.difficulty!r}, expected one of {DIFFICULTIES}")
     for k, obj in enumerate(ep.objects):
@@ -147,6 +140,10 @@ def load_dataset(path: Path | str) -> EpisodeDataset:
         raw = path.read_bytes()
     except FileNotFoundError:
         raise SpecError(f"{path}: episode file not found") from None
+    except IsADirectoryError:
+        raise SpecError(f"{path}: is a directory, expected an episode file (<split>.json.gz)") from None
+    except OSError as e:
+        raise SpecError(f"{path}: cannot read the episode file ({e.strerror or e})") from None
     try:
         text = gzip.decompress(raw).decode()
     except (EOFError, OSError, zlib.error) as e:
@@ -165,7 +162,12 @@ def load_dataset(path: Path | str) -> EpisodeDataset:
         if key not in data:
             raise SpecError(f"{path}: missing field {key!r}")
     if not isinstance(data["episodes"], list):
-        raise SpecError(f"{path}: field 'episodes' must be a list")
+        raise SpecError(f"{path}: field 'episodes' must be a list, got {type(data['episodes']).__name__}")
+    if not data["episodes"]:
+        raise SpecError(f"{path}: field 'episodes' is an empty list; a dataset holds at least one episode")
+    bad = first_nonfinite({k: v for k, v in data.items() if k != "episodes"})
+    if bad is not None:
+        raise SpecError(f"{path}: field {bad[0]!r} is {bad[1]!r}, expected a finite number")
     episodes = [episode_from_dict(e, str(path), k) for k, e in enumerate(data["episodes"])]
     seen = set()
     for e in episodes:

@@ -59,6 +59,8 @@ def _worker(args):
 def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: int | None = None) -> dict:
     from ..episodes.store import load_episodes, split_path
 
+    if limit is not None and limit < 1:
+        raise ValueError(f"limit must be a positive number of episodes (or None for all), got {limit!r}")
     path = split_path(split)
     n = len(load_episodes(path).episodes)
     indices = list(range(n if limit is None else min(limit, n)))

@@ -16,7 +16,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 
-import dacite
+from ..config import ConfigError, from_dict
 
 SCENE_SCHEMA_VERSION = 1
 SCENE_SPLITS = ("train", "val")
@@ -211,7 +211,32 @@ def content_hash(data: dict) -> str:
     return hashlib.sha256(canonical_json(data).encode()).hexdigest()[:16]
 
 
-_DACITE = dacite.Config(strict=True, cast=[tuple])
+def first_nonfinite(data, where: str = "") -> tuple[str, float] | None:
+    """(dotted field, value) of the first NaN or infinite number anywhere in JSON-like `data`, else None."""
+    if isinstance(data, float):
+        return None if math.isfinite(data) else (where, data)
+    if isinstance(data, dict):
+        items = ((f"{where}.{k}" if where else str(k), v) for k, v in data.items())
+    elif isinstance(data, list | tuple):
+        items = ((f"{where}[{i}]", v) for i, v in enumerate(data))
+    else:
+        return None
+    for sub, v in items:
+        found = first_nonfinite(v, sub)
+        if found is not None:
+            return found
+    return None
+
+
+def spec_from_dict(cls, data: dict, where: str):
+    """`cls` built strictly from JSON data; a SpecError names `where` (file and item) and the dotted field."""
+    bad = first_nonfinite(data)
+    if bad is not None:
+        raise SpecError(f"{where}: field {bad[0]!r} is {bad[1]!r}, expected a finite number")
+    try:
+        return from_dict(cls, data, where, exact=True)
+    except ConfigError as e:
+        raise SpecError(str(e)) from None
 
 
 def scene_from_dict(data: dict, source: str = "<dict>") -> SceneSpec:
@@ -224,10 +249,7 @@ def scene_from_dict(data: dict, source: str = "<dict>") -> SceneSpec:
             f"{source}: scene {sid!r} field 'version' is {data.get('version')!r}, "
             f"this code reads version {SCENE_SCHEMA_VERSION}"
         )
-    try:
-        spec = dacite.from_dict(SceneSpec, data, config=_DACITE)
-    except dacite.DaciteError as e:
-        raise SpecError(f"{source}: scene {sid!r}: {e}") from e
+    spec = spec_from_dict(SceneSpec, data, f"{source}: scene {sid!r}")
     for r in spec.receptacles:
         if r.kind not in RECEPTACLE_KINDS:
             raise SpecError(f"{source}: scene {sid!r} receptacle {r.id!r} field 'kind' is {r.kind!r}, "

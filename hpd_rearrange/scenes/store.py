@@ -38,7 +38,11 @@ def load_scene_file(path: Path, expected_hash: str | None = None) -> SceneSpec:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise SpecError(f"{path}: scene file not found") from None
-    except json.JSONDecodeError as e:
+    except IsADirectoryError:
+        raise SpecError(f"{path}: is a directory, expected a scene file (<scene_id>.json)") from None
+    except OSError as e:
+        raise SpecError(f"{path}: cannot read the scene file ({e.strerror or e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise SpecError(f"{path}: not valid JSON ({e})") from e
     spec = scene_from_dict(data, source=str(path))
     if expected_hash is not None and spec.content_hash() != expected_hash:
@@ -68,7 +72,9 @@ class SceneStore:
             except FileNotFoundError:
                 raise SpecError(f"{path}: scene index not found; generate it with "
                                 f"`python -m hpd_rearrange.scenes generate --split {split}`") from None
-            except (json.JSONDecodeError, KeyError, TypeError) as e:
+            except OSError as e:
+                raise SpecError(f"{path}: cannot read the scene index ({e.strerror or e})") from None
+            except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as e:
                 raise SpecError(f"{path}: malformed scene index ({e!r})") from e
         return self._index[split]
 
@@ -81,6 +87,9 @@ class SceneStore:
 
     def get(self, scene_id: str, expected_hash: str | None = None) -> SceneSpec:
         split = scene_id.split("_", 1)[0]
+        if split not in SCENE_SPLITS:
+            raise SpecError(f"{self.root}: no scene {scene_id!r} (scene ids start with "
+                            f"{' or '.join(f'{s}_' for s in SCENE_SPLITS)})")
         if scene_id not in self._cache:
             listed = self.index(split).get(scene_id)
             if listed is None:
