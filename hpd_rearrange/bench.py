@@ -339,7 +339,7 @@ def _robot_ids(u) -> set[int]:
 
 
 def run_fidelity(steps: int, out_dir: Path, episodes=(0, 1)) -> dict:
-    from .envs.base import depth_from_position
+    from .envs.fast_scene import depth_from_position
 
     frames_ours, frames_ref = [], []
     qpos_gap = 0.0

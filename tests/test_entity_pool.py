@@ -17,6 +17,11 @@ from hpd_rearrange.envs.entity_pool import EntityPool
 pytestmark = pytest.mark.sim
 
 
+def _pooled_env(*args, **kwargs):
+    """An env whose seeded resets also go through the pool (by default they rebuild the scene)."""
+    return make_env(*args, seeded_reset_rebuilds=False, **kwargs)
+
+
 def _rollout(env, episode: int, actions: np.ndarray) -> list[dict]:
     """Observations plus the physical state that observations do not show (object pose, drawer/door joints)."""
     u = env.unwrapped
@@ -43,7 +48,7 @@ def test_reused_episode_matches_a_fresh_build(task):
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (40, 10)).astype(np.float32)
     actions[:, 9] = np.where(np.arange(40) < 15, 1.0, -1.0)  # hold (place) / try to grab, then let go
-    env = make_env(task, episodes="hard")
+    env = _pooled_env(task, episodes="hard")
     episodes = env.unwrapped.episodes
     assert episodes[60].scene_id != episodes[5].scene_id
     first = _rollout(env, 5, actions)
@@ -67,7 +72,7 @@ def test_reused_episode_matches_a_fresh_build(task):
 def test_reused_episode_renders_the_same_depth():
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, (6, 10)).astype(np.float32)
-    env = make_env("main", episodes="hard", obs_mode="depth", camera_size=32)
+    env = _pooled_env("main", episodes="hard", obs_mode="depth", camera_size=32)
     first = _rollout(env, 5, actions)
     _rollout(env, 60, actions[:2])
     again = _rollout(env, 5, actions)
@@ -78,7 +83,7 @@ def test_reused_episode_renders_the_same_depth():
 
 
 def test_scene_does_not_grow_with_resets():
-    env = make_env("main", episodes="easy")
+    env = _pooled_env("main", episodes="easy")
     env.reset(seed=0, options={"episode_index": 0})
     sub_scene = env.unwrapped.scene.sub_scenes[0]
     n_entities = len(sub_scene.entities)

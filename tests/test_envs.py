@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from hpd_rearrange.envs import EnvConfig, make_env, make_vector_env
-from hpd_rearrange.envs.base import SUCCESS_RADIUS, to_frame
+from hpd_rearrange.envs.base import SUCCESS_RADIUS
+from hpd_rearrange.envs.frames import to_frame
 from hpd_rearrange.envs.stage import NAVIGATE, OPEN, PICK, PLACE, stage_relevance
-from hpd_rearrange.envs.tasks import PlaceTask, RearrangeTask
+from hpd_rearrange.envs.tasks import MainTask, PlaceTask
 
 pytestmark = pytest.mark.sim
 
@@ -71,9 +72,9 @@ def _rule(task_cls, dist, held):
 
 def test_success_rule():
     assert SUCCESS_RADIUS == 0.15
-    assert _rule(RearrangeTask, 0.14, False) == (True, False)
-    assert _rule(RearrangeTask, 0.16, False) == (False, False)
-    assert _rule(RearrangeTask, 0.14, True) == (False, False)
+    assert _rule(MainTask, 0.14, False) == (True, False)
+    assert _rule(MainTask, 0.16, False) == (False, False)
+    assert _rule(MainTask, 0.14, True) == (False, False)
     # The place skill fails (and ends) when the object is released away from the goal.
     assert _rule(PlaceTask, 0.14, False) == (True, False)
     assert _rule(PlaceTask, 0.16, False) == (False, True)

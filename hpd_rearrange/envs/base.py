@@ -1,4 +1,9 @@
-"""RearrangeEnv: the ManiSkill task base shared by the main task and the four sub-skills.
+"""TaskEnvBase: the ManiSkill task base shared by the main task and the four sub-skills.
+
+It reads like a ManiSkill task file: `_load_scene` (the episode's apartment and objects),
+`_initialize_episode` (the start state), `evaluate` (task state → success, stage flags,
+relevance), `get_obs` and the dense reward. The speed-path overrides of ManiSkill (pooled scene
+changes, direct depth cameras) live in `fast_scene.FastCpuScene`, frame maths in `frames.py`.
 
 One reset = one episode of an episode file: its apartment (SceneSpec) is built in SAPIEN, its
 objects spawned, and the task's start state set (the main task starts at the episode's robot
@@ -30,45 +35,35 @@ Simulation: 100 Hz physics, 20 Hz control (ManiSkill defaults). The time limit i
 from __future__ import annotations
 
 import functools
-import gc
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import sapien
 import torch
 from mani_skill.agents.robots.fetch.fetch import FETCH_BASE_COLLISION_BIT, FETCH_WHEELS_COLLISION_BIT
-from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.structs import Actor, Pose
+from mani_skill.utils.structs import Actor
 
-from ..episodes.schema import EPISODE_SPLITS, EpisodeSpec
-from ..episodes.store import load_episodes, split_path
-from ..scenes.builder import build_object, build_structure, joint_frame, link_motion
+from ..contract import ACTION_DIM, GRASP_DIM, TASK_NAMES
+from ..episodes.schema import EpisodeSpec
+from ..scenes.builder import build_object, build_structure, joint_frame
 from ..scenes.objects import OBJECT_KINDS
 from ..scenes.occupancy import OccupancyGrid
-from ..scenes.spec import Receptacle, SceneSpec, local_rect_aabb
+from ..scenes.spec import SceneSpec
 from ..scenes.store import SceneStore, default_store
-from .config import TASK_NAMES
-from .entity_pool import EntityPool
+from .episode_source import episode_dataset, resolve_episodes
+from .fast_scene import FastCpuScene
+from .frames import to_frame_many, wrap_angle, yaw_of
 from .grasp import Graspable, MagicGrasp
 from .navigation import STANDING_REACH
+from .privileged import PrivilegedView
 from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
-from .robot import (
-    ACTION_DIM,
-    ARM_JOINTS,
-    ARM_REST,
-    CAMERA_FAR,
-    CAMERA_NEAR,
-    GRASP_DIM,
-    FetchHPD,
-    camera_shader_config,
-    rest_qpos,
-)
+from .robot import ARM_JOINTS, ARM_REST, FetchHPD, camera_shader_config, rest_qpos
 from .stage import stage_relevance
 
+# Reset options: ours (episode_index) and ManiSkill's own.
+RESET_OPTION_KEYS = frozenset({"episode_index", "env_idx", "reconfigure", "reset_to_env_states"})
 SUCCESS_RADIUS = 0.15  # metres, object centre → goal
 OPEN_FRACTION = {"drawer_cabinet": 0.9, "fridge": 0.75}  # open-skill success, of the joint range
 FACING_TOLERANCE = 0.5  # rad, navigate success: base heading vs direction to the target
@@ -76,24 +71,6 @@ BASE_LINKS = ("base_link", "torso_fixed_link", "l_wheel_link", "r_wheel_link", "
 ARM_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", "elbow_flex_link",
              "forearm_roll_link", "wrist_flex_link", "wrist_roll_link")
 COLLISION_IMPULSE = 1e-3  # N·s per physics step; smaller contacts are resting touches
-DEPTH_CAMERAS = {"head_depth": "fetch_head", "arm_depth": "fetch_hand"}  # observation key → camera uid
-
-
-@functools.lru_cache(maxsize=8)
-def _cached_dataset(path: str, mtime: float):
-    """Episode files are loaded once per process (the train split has 11,791 episodes).
-
-    The loaded objects are moved to the garbage collector's permanent generation: ManiSkill runs
-    `gc.collect()` on every scene rebuild, and walking 11,791 episodes made that 0.2 s per reset.
-    """
-    ds = load_episodes(path)
-    gc.freeze()
-    return ds
-
-
-def resolve_episodes(episodes: str) -> Path:
-    """A split name (train / easy / hard) or a path to an episode file."""
-    return split_path(episodes) if episodes in EPISODE_SPLITS else Path(episodes)
 
 
 def _entity_name(obj) -> str:
@@ -101,76 +78,7 @@ def _entity_name(obj) -> str:
     return obj.name if isinstance(obj, sapien.Entity) else obj.entity.name
 
 
-def yaw_of(q: torch.Tensor) -> torch.Tensor:
-    """Yaw of (N, 4) wxyz quaternions."""
-    w, x, y, z = q.unbind(-1)
-    return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
-def wrap_angle(a: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
-
-
-def _rotation_entries(w, x, y, z, stack):
-    return stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ])
-
-
-def rotation_matrices(q: torch.Tensor) -> torch.Tensor:
-    """(N, 3, 3) rotation matrices of (N, 4) unit wxyz quaternions."""
-    if q.device.type == "cpu" and not q.requires_grad:
-        # A few quaternions: numpy's per-op cost is a fraction of torch's (two dozen ops per call).
-        qn = q.detach().numpy().reshape(-1, 4)
-        m = _rotation_entries(*qn.T, stack=lambda e: np.stack(e, axis=-1))
-        return torch.from_numpy(np.ascontiguousarray(m, dtype=np.float32)).reshape(*q.shape[:-1], 3, 3)
-    return _rotation_entries(*q.unbind(-1), stack=lambda e: torch.stack(e, dim=-1)).reshape(*q.shape[:-1], 3, 3)
-
-
-def to_frame(frame: Pose, points: torch.Tensor) -> torch.Tensor:
-    """World points (N, 3) expressed in the frames `frame` (N poses).
-
-    One rotation matrix per frame instead of ManiSkill's Pose inverse + product (a dozen small
-    quaternion ops): this runs several times per step.
-    """
-    points = points.reshape(-1, 3)
-    return ((points - frame.p).unsqueeze(-2) @ rotation_matrices(frame.q)).squeeze(-2)
-
-
-def to_frame_many(frame: Pose, points: torch.Tensor) -> torch.Tensor:
-    """World points (N, K, 3) expressed in the frames `frame` (N poses), K points per frame."""
-    return (points - frame.p.unsqueeze(-2)) @ rotation_matrices(frame.q)
-
-
-def depth_from_position(position: np.ndarray) -> np.ndarray:
-    """(H, W) float32 depth in metres from the minimal shader's int16 position texture (mm).
-
-    Same arithmetic as ManiSkill's depth transform followed by our conversion: −z in millimetres,
-    / 1000, no geometry (0) → `CAMERA_FAR`, clipped to [near, far].
-    """
-    d = (-position[..., 2]).astype(np.float32) / np.float32(1000.0)
-    d[d <= 0] = CAMERA_FAR
-    return np.clip(d, CAMERA_NEAR, CAMERA_FAR, out=d)
-
-
-def link_open_aabb(rec: Receptacle, link_name: str, q: float):
-    """World AABB of a link's parts with its joint at q (an opened drawer or door as an obstacle)."""
-    link = rec.link(link_name)
-    move = link_motion(link, q)
-    xs, ys = [], []
-    for part in link.parts:
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                corner = [part.center[0] + sx * part.half_size[0], part.center[1] + sy * part.half_size[1], part.center[2]]
-                p = (move * sapien.Pose(corner)).p
-                xs.append(p[0])
-                ys.append(p[1])
-    return local_rect_aabb(rec.pose, (min(xs), min(ys), max(xs), max(ys)))
-
-
-class RearrangeEnv(BaseEnv):
+class TaskEnvBase(FastCpuScene):
     SUPPORTED_ROBOTS = None
     SUPPORTED_OBS_MODES = ("state", "depth")
     SUPPORTED_REWARD_MODES = ("dense", "sparse", "none")
@@ -189,8 +97,13 @@ class RearrangeEnv(BaseEnv):
             raise ValueError(f"episode_order must be 'sample' or 'sequential', got {episode_order!r}")
         if difficulty not in (None, "easy", "hard"):
             raise ValueError(f"difficulty must be None, 'easy' or 'hard', got {difficulty!r}")
+        if isinstance(camera_size, bool) or not isinstance(camera_size, int) or camera_size < 1:
+            raise ValueError(f"camera_size must be a positive number of pixels, got {camera_size!r}")
+        if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
+            raise ValueError(f"horizon must be a positive number of steps or None, got {horizon!r}")
+        self._closed = False
         self.episode_path = resolve_episodes(episodes)
-        dataset = _cached_dataset(str(self.episode_path), os.path.getmtime(self.episode_path) if self.episode_path.exists() else 0.0)
+        dataset = episode_dataset(self.episode_path)
         self.episodes: list[EpisodeSpec] = self._usable(dataset.select(difficulty))
         if not self.episodes:
             raise ValueError(f"{self.episode_path}: no {difficulty or ''} episodes usable by task {self.TASK!r}")
@@ -202,7 +115,6 @@ class RearrangeEnv(BaseEnv):
         self.task_index = TASK_NAMES.index(self.TASK)
         self._cursor = 0
         self._grids: dict[str, OccupancyGrid] = {}
-        self._pool = EntityPool()  # built apartments and objects, reused across resets (one CPU scene)
         # A per-env agent class carries the camera settings: no class-level state is shared between envs.
         # The robot's visual meshes are render-only: simplified ones cut the CPU render cost ~10×
         # (see render_assets.py); collision shapes, and so physics, are the same in every mode.
@@ -228,7 +140,10 @@ class RearrangeEnv(BaseEnv):
     def _choose_episode(self, env_i: int, options: dict) -> int:
         forced = options.get("episode_index")
         if forced is not None:
-            k = int(forced[env_i] if isinstance(forced, (list, tuple)) else forced)
+            k = forced[env_i] if isinstance(forced, (list, tuple)) else forced
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+                raise TypeError(f"reset option episode_index must be an int (or one per sub-scene), got {k!r}")
+            k = int(k)
             if not 0 <= k < len(self.episodes):
                 raise IndexError(f"episode_index {k} is out of range: {self.episode_path} holds "
                                  f"{len(self.episodes)} {self.difficulty or ''} episodes for task {self.TASK!r}")
@@ -273,12 +188,6 @@ class RearrangeEnv(BaseEnv):
         self.is_hard = torch.tensor([e.container is not None for e in self.ep], device=dev)
         self._container = [self._container_info(i) for i in range(n)]
 
-    def _pooled(self, key, build):
-        """What `build` returns (its payload), reused from the entity pool on one CPU scene."""
-        if self.gpu_sim_enabled or self.num_envs != 1:
-            return build()[1]
-        return self._pool.get(self.scene, key, build)
-
     def _build_apartment(self, spec: SceneSpec, i: int, idxs):
         """Walls, floor and receptacles of env i: (their actors/articulations, (built, handle graspables))."""
         built = build_structure(self.scene, spec, name_prefix=f"e{i}_", scene_idxs=idxs)
@@ -307,30 +216,6 @@ class RearrangeEnv(BaseEnv):
                              sapien.Pose(list(p[:3]), list(p[3:])), scene_idxs=idxs)
         return [actor], actor
 
-    def _reconfigure(self, options=None):
-        """A new episode's apartment, put into the scene that is already there (one CPU scene).
-
-        ManiSkill's reconfiguration throws the whole scene away: the PhysX and render scenes,
-        the robot (its URDF), the cameras and the lights, rebuilt at every reset. Only the
-        apartment and its objects change between episodes, so only they are taken out and the
-        next episode's put in: from the entity pool when this env built them before (see
-        `entity_pool.py`), else built anew. The robot, its cameras and the lights stay
-        (`_initialize_episode` sets the episode state as after a full rebuild). The first reset,
-        the GPU backend and batched scenes take ManiSkill's full path.
-        """
-        options = options or {}
-        if self.scene is None or self.gpu_sim_enabled or self.num_envs != 1 or not self._pool.attached:
-            self._pool.clear()  # its entities belong to the scene that is about to go
-            return super()._reconfigure(options)
-        for g in self._grasp:  # a held object's joint goes before the object does
-            g.release()
-        self._pool.detach_all(self.scene)
-        self._load_scene(options)
-        self.scene._setup(enable_gpu=False)  # ManiSkill's per-scene bookkeeping (non-static actors, poses)
-        self._reconfig_counter = self.reconfiguration_freq
-        # Segmentation ids of the new entities (ManiSkill caches the map per reconfiguration).
-        self.__dict__.pop("segmentation_id_map", None)
-
     def _container_info(self, i: int):
         """(articulation, joint index, kind, upper limit, handle world point at q=0) of the env's container."""
         c = self.ep[i].container
@@ -348,14 +233,12 @@ class RearrangeEnv(BaseEnv):
         return dict(art=art, index=j, kind=rec.kind, upper=lk.joint.limits[1], rid=rid, link=link_name,
                     handle=torch.tensor(handle, dtype=torch.float32, device=self.device))
 
+    def _release_held(self) -> None:
+        for g in self._grasp:  # a held object's joint goes before the object does
+            g.release()
+
     def _after_reconfigure(self, options):
-        # Fast depth path (one CPU scene): the SAPIEN cameras themselves, read without ManiSkill's
-        # generic sensor layer; elsewhere (GPU, batched scenes) `_get_obs_sensor_data` is used.
-        self._render_pending = False
-        self._defer_images = False
-        self._depth_cams = None
-        if self.obs_mode == "depth" and not self.gpu_sim_enabled and self.num_envs == 1:
-            self._depth_cams = [self._sensors[uid].camera._render_cameras[0] for uid in DEPTH_CAMERAS.values()]
+        self._setup_depth_cameras()
         self._grasp = [MagicGrasp(self.agent.tcp, self._graspables[i], env_index=i, gpu=self.gpu_sim_enabled)
                        for i in range(self.num_envs)]
         # Robot links by role, as entity names (contacts report entities).
@@ -409,6 +292,13 @@ class RearrangeEnv(BaseEnv):
         self._begin_render()
 
     def reset(self, seed=None, options=None):
+        self._check_open("reset")
+        if options is not None:
+            if not isinstance(options, dict):
+                raise TypeError(f"reset options must be a dict, got {type(options).__name__}")
+            unknown = sorted(set(options) - RESET_OPTION_KEYS)
+            if unknown:
+                raise KeyError(f"unknown reset option(s) {unknown}; known: {sorted(RESET_OPTION_KEYS)}")
         obs, info = super().reset(seed=seed, options=options)
         # Reward deltas of a new episode start from its first state.
         env_idx = (options or {}).get("env_idx")
@@ -454,7 +344,16 @@ class RearrangeEnv(BaseEnv):
     # ------------------------------------------------------------------------------------------
     # stepping
 
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{self.TASK} env: {what}() after close(); make a new env")
+
+    def close(self):
+        self._closed = True
+        super().close()
+
     def step(self, action):
+        self._check_open("step")
         action = torch.as_tensor(action, dtype=torch.float32, device=self.device)
         if action.ndim == 1:
             action = action[None]
@@ -474,16 +373,8 @@ class RearrangeEnv(BaseEnv):
         ctrl = action.clone()
         # Magic grasp: fingers stay open. Physical: +1 closes (ManiSkill's Fetch gripper +1 opens).
         ctrl[:, GRASP_DIM] = 1.0 if self.grasp_mode == "magic" else -action[:, GRASP_DIM]
-        # The depth images are read last: the renders submitted after physics run while the info,
-        # the state observation and the reward are computed.
-        self._defer_images = self._depth_cams is not None
-        try:
-            obs, reward, terminated, _, info = super().step(ctrl)
-        finally:
-            self._defer_images = False
+        obs, reward, terminated, _, info = super().step(ctrl)
         truncated = (self.elapsed_steps >= self.horizon) & ~terminated
-        if self._depth_cams is not None:
-            self._add_depth(obs)
         return obs, reward, terminated, truncated, info
 
     def _apply_grasp(self, command: torch.Tensor) -> None:
@@ -511,33 +402,6 @@ class RearrangeEnv(BaseEnv):
                 g.follow_kinematically()
         self._begin_render()
         self._count_collisions()
-
-    def _begin_render(self) -> None:
-        """Submit this step's camera renders now, right after physics.
-
-        Nothing moves between here and `get_obs` (grasps act before physics), so the images are
-        those of the final state; lavapipe rasterises on its own threads while Python evaluates
-        the step (collisions, info, reward), and `get_obs` only waits for what is left.
-        """
-        if self._depth_cams is None:
-            return
-        for obj in self._hidden_objects:
-            obj.hide_visual()
-        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        for cam in self._depth_cams:
-            cam.take_picture()
-        self._render_pending = True
-
-    def _add_depth(self, obs: dict) -> None:
-        for key, pos in zip(DEPTH_CAMERAS, self._depth_images(), strict=True):
-            obs[key] = torch.from_numpy(depth_from_position(pos)[None, None])
-
-    def _depth_images(self) -> list[np.ndarray]:
-        """(head, arm) int16 position textures (mm, last channel the segmentation id) of the current state."""
-        if not self._render_pending:
-            self._begin_render()
-        self._render_pending = False
-        return [cam.get_picture("PositionSegmentation") for cam in self._depth_cams]
 
     def _count_collisions(self) -> None:
         if self.gpu_sim_enabled:
@@ -600,6 +464,7 @@ class RearrangeEnv(BaseEnv):
         return out
 
     def _state(self) -> dict:
+        """Everything success, stage flags, relevance, observation and reward read, in one place."""
         base = self.agent.base_link.pose
         tcp = self.agent.tcp.pose
         obj = self.target.pose.p
@@ -618,7 +483,13 @@ class RearrangeEnv(BaseEnv):
         s["container_open"] = self.is_hard & (s["open_frac"] >= thresh)
         handles = torch.stack([c["handle"] if c else self.obj_start_pos[i] for i, c in enumerate(self._container)])
         s["base_container"] = torch.linalg.norm(handles[:, :2] - s["base_xy"], dim=-1)
+        s.update(self._task_state(s))
         return s
+
+    def _task_state(self, s: dict) -> dict[str, torch.Tensor]:
+        """The task's own state entries, computed from the common ones in `s` (e.g. the
+        navigate skill's geodesic distance). Success, failure and reward only read the state."""
+        return {}
 
     def evaluate(self) -> dict:
         s = self._state()
@@ -650,6 +521,10 @@ class RearrangeEnv(BaseEnv):
         info.update({k: v.clone() for k, v in c.items()})
         return info
 
+    def privileged(self, i: int = 0) -> PrivilegedView:
+        """Simulator state of sub-env i for scripted experts (never part of the observation)."""
+        return PrivilegedView(self, i)
+
     def _success_fail(self, s: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Main task: the target rests within 15 cm of its goal, released. No failure state."""
         success = (s["d_obj_goal"] <= SUCCESS_RADIUS) & ~s["holding_target"]
@@ -679,15 +554,7 @@ class RearrangeEnv(BaseEnv):
             task_id=task,
         )
         if self.obs_mode == "depth":
-            if self._depth_cams is not None:
-                if not self._defer_images:  # else step() adds them after the reward
-                    self._add_depth(obs)
-            else:
-                images = self._get_obs_sensor_data()
-                for key, cam in DEPTH_CAMERAS.items():
-                    d = images[cam]["depth"].float() / 1000.0  # ManiSkill depth is int16 millimetres
-                    d = torch.where(d <= 0, torch.full_like(d, CAMERA_FAR), d).clamp(CAMERA_NEAR, CAMERA_FAR)
-                    obs[key] = d.permute(0, 3, 1, 2).contiguous()
+            self._depth_observation(obs)
         return obs
 
     # ------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ bodies, the wrappers around them) was about half of a reset's time (README, Thro
 lets a removed entity be added back to the scene it came from, unchanged: so a reset detaches the
 previous episode's entities and re-attaches the next episode's if they were built before, and
 builds only what is new. Attaching and detaching cost microseconds; what a reuse must undo is the
-episode state (poses, joint positions, velocities), which `RearrangeEnv._initialize_episode` sets
+episode state (poses, joint positions, velocities), which `TaskEnvBase._initialize_episode` sets
 on every reset anyway.
 
 One pool serves one environment's single CPU scene. A pool entry is a key (what was built: a

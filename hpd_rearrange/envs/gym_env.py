@@ -5,8 +5,8 @@ and wraps it so that it behaves as a plain `gymnasium.Env`: observations are dic
 float32 numpy arrays within `observation_space` (explicit bounds), actions are (10,) arrays in
 [-1, 1], `info` values are numpy. ManiSkill's `BaseEnv.reset` does not seed `gym.Env`'s own RNG;
 this wrapper does, so `gymnasium.utils.env_checker.check_env` passes. The time limit lives in the
-task: the env is used without ManiSkill's `TimeLimitWrapper` (it would replace the task's truncation
-with False, and it breaks `close` under the checker).
+task (truncation at its horizon), so no time-limit wrapper is used. `gym.make("HPDRearrange-v0",
+...)` returns this env too (see `registration.py`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import torch
 from gymnasium import spaces
 
 from ..contract import ACTION_DIM, DEPTH_KEYS, STATE_SHAPES
+from .registration import BATCHED_ENV_IDS, TASK_ENV_IDS
 from .robot import CAMERA_FAR, CAMERA_NEAR
-from .tasks import TASK_ENV_IDS
 
 POSITION_BOUND = 30.0  # metres
 
@@ -88,10 +88,9 @@ def make_env(task: str = "main", *, episodes: str = "train", difficulty: str | N
     """One task instance (CPU backend) as a gymnasium env. `task` is main/navigate/pick/place/open."""
     if task not in TASK_ENV_IDS:
         raise ValueError(f"unknown task {task!r}; tasks are {tuple(TASK_ENV_IDS)}")
-    env = gym.make(TASK_ENV_IDS[task], episodes=episodes, difficulty=difficulty, obs_mode=obs_mode,
+    # The raw ManiSkill task through its batched id (so that `env.unwrapped.spec` names it and its
+    # arguments, as ManiSkill's RecordEpisode and replay tools expect), without gym.make's wrappers.
+    env = gym.make(BATCHED_ENV_IDS[task], episodes=episodes, difficulty=difficulty, obs_mode=obs_mode,
                    grasp_mode=grasp_mode, camera_size=camera_size, horizon=horizon, episode_order=episode_order,
                    render_mode=render_mode, sim_backend="physx_cpu", render_backend="cpu", **kwargs)
-    # The raw task, without the wrappers gym.make adds: ManiSkill's registration wraps every env in
-    # a TimeLimitWrapper that, with no max_episode_steps, overwrites the task's own truncation
-    # (at its horizon) with False.
     return HPDGymEnv(env.unwrapped)

@@ -83,9 +83,10 @@ import math
 import numpy as np
 import sapien
 import torch
-from mani_skill.utils.registration import register_env
 
-from .base import OPEN_FRACTION, SUCCESS_RADIUS, RearrangeEnv, link_open_aabb, wrap_angle
+from ..scenes.builder import link_open_aabb
+from .base import OPEN_FRACTION, SUCCESS_RADIUS, TaskEnvBase
+from .frames import wrap_angle
 from .navigation import STANDING_REACH, GeodesicField, cell_centers, grid_graph, standing_cells
 from .robot import ARM_CARRY, ARM_REST
 
@@ -105,8 +106,7 @@ def _newly(flags_before: dict, flags: dict, key: str) -> torch.Tensor:
     return (flags[key] & ~flags_before[key]).float()
 
 
-@register_env("HPDRearrange-v0", max_episode_steps=None)
-class RearrangeTask(RearrangeEnv):
+class MainTask(TaskEnvBase):
     TASK = "main"
     HORIZON = 1500
     PRIOR_EXCLUDED_TERMS = ("open_progress", "open_bonus")
@@ -129,7 +129,7 @@ class RearrangeTask(RearrangeEnv):
         )
 
 
-class _SubSkill(RearrangeEnv):
+class SubSkillBase(TaskEnvBase):
     """Shared helpers for sub-skill start states: standing poses near a point."""
 
     def _rng(self, i: int):
@@ -173,8 +173,7 @@ def _grid_with(spec, extra_obstacles):
     return OccupancyGrid(spec, extra_obstacles=extra_obstacles)
 
 
-@register_env("HPDNavigate-v0", max_episode_steps=None)
-class NavigateTask(_SubSkill):
+class NavigateTask(SubSkillBase):
     TASK = "navigate"
     HORIZON = 500
 
@@ -221,10 +220,12 @@ class NavigateTask(_SubSkill):
                            device=self.device)
         return dist, heading, geo
 
-    def _success_fail(self, s):
+    def _task_state(self, s):
         dist, heading, geo = self._nav_state(s)
-        s["nav_dist"], s["nav_heading"], s["nav_geo"] = dist, heading, torch.nan_to_num(geo, posinf=50.0)
-        success = (dist <= STANDING_REACH) & (heading.abs() <= 0.5)
+        return {"nav_dist": dist, "nav_heading": heading, "nav_geo": torch.nan_to_num(geo, posinf=50.0)}
+
+    def _success_fail(self, s):
+        success = (s["nav_dist"] <= STANDING_REACH) & (s["nav_heading"].abs() <= 0.5)
         return success, torch.zeros_like(success)
 
     def _reward_terms(self, s, prev, info):
@@ -236,8 +237,7 @@ class NavigateTask(_SubSkill):
         )
 
 
-@register_env("HPDPick-v0", max_episode_steps=None)
-class PickTask(_SubSkill):
+class PickTask(SubSkillBase):
     TASK = "pick"
     HORIZON = 300
 
@@ -269,10 +269,11 @@ class PickTask(_SubSkill):
                 actor.set_pose(sapien.Pose(raw[:3].tolist(), raw[3:].tolist()))
                 self.obj_start_pos[i] = raw[:3]  # this skill's episode starts with the object here
 
+    def _task_state(self, s):
+        return {"lift": s["obj"][:, 2] - self.obj_start_pos[:, 2]}
+
     def _success_fail(self, s):
-        lift = s["obj"][:, 2] - self.obj_start_pos[:, 2]
-        s["lift"] = lift
-        success = s["holding_target"] & (lift >= LIFT_TARGET)
+        success = s["holding_target"] & (s["lift"] >= LIFT_TARGET)
         return success, torch.zeros_like(success)
 
     def _reward_terms(self, s, prev, info):
@@ -289,8 +290,7 @@ class PickTask(_SubSkill):
         )
 
 
-@register_env("HPDPlace-v0", max_episode_steps=None)
-class PlaceTask(_SubSkill):
+class PlaceTask(SubSkillBase):
     TASK = "place"
     HORIZON = 300
 
@@ -320,8 +320,7 @@ class PlaceTask(_SubSkill):
         )
 
 
-@register_env("HPDOpen-v0", max_episode_steps=None)
-class OpenTask(_SubSkill):
+class OpenTask(SubSkillBase):
     TASK = "open"
     HORIZON = 300
 
@@ -346,9 +345,11 @@ class OpenTask(_SubSkill):
         for i in env_idx.tolist():
             self._container[i] = self._joint_info(i, *self._open_choice[i])
 
+    def _task_state(self, s):
+        return {"d_ee_handle": torch.linalg.norm(s["tcp"] - self._handle_points(), dim=-1)}
+
     def _success_fail(self, s):
         thresh = torch.tensor([OPEN_FRACTION[c["kind"]] for c in self._container], device=self.device)
-        s["d_ee_handle"] = torch.linalg.norm(s["tcp"] - self._handle_points(), dim=-1)
         success = s["open_frac"] >= thresh
         return success, torch.zeros_like(success)
 
@@ -370,6 +371,4 @@ class OpenTask(_SubSkill):
         )
 
 
-TASK_CLASSES = {"main": RearrangeTask, "navigate": NavigateTask, "pick": PickTask, "place": PlaceTask, "open": OpenTask}
-TASK_ENV_IDS = {"main": "HPDRearrange-v0", "navigate": "HPDNavigate-v0", "pick": "HPDPick-v0", "place": "HPDPlace-v0",
-                "open": "HPDOpen-v0"}
+TASK_CLASSES = {"main": MainTask, "navigate": NavigateTask, "pick": PickTask, "place": PlaceTask, "open": OpenTask}

@@ -22,9 +22,11 @@ import math
 import numpy as np
 import torch
 
-from ..envs.base import OPEN_FRACTION, to_frame, wrap_angle
+from ..envs.base import OPEN_FRACTION
+from ..envs.frames import to_frame, wrap_angle
 from ..envs.navigation import cell_centers, standing_cells
 from ..envs.robot import ARM_REST
+from ..scenes.builder import link_open_aabb
 from ..scenes.occupancy import OccupancyGrid
 from ..scenes.spec import local_rect_aabb
 from .arm_ik import ArmIK, joint_step_action
@@ -96,13 +98,18 @@ class OracleExpert:
     def u(self):
         return self.env.unwrapped
 
+    @property
+    def priv(self):
+        """The privileged simulator state the expert plans with (`envs/privileged.py`)."""
+        return self.u.privileged(0)
+
     def _base(self):
         p = self.u.agent.base_link.pose
         yaw = float(2 * math.atan2(float(p.q[0, 3]), float(p.q[0, 0])))
         return float(p.p[0, 0]), float(p.p[0, 1]), yaw
 
     def _arm_q(self) -> torch.Tensor:
-        return self.u.agent.robot.get_qpos()[:, self.u._arm_qidx]
+        return self.priv.arm_qpos()
 
     def _tcp_base(self) -> torch.Tensor:
         return to_frame(self.u.agent.base_link.pose, self.u.agent.tcp.pose.p)[0]
@@ -112,17 +119,17 @@ class OracleExpert:
         return to_frame(self.u.agent.base_link.pose, p)[0]
 
     def _holding(self) -> bool:
-        return self.u._grasp[0].held is not None
+        return self.priv.held is not None
 
     def _hold(self) -> float:
         return 1.0 if self._holding() else 0.0
 
     def _grid(self, extra=()) -> OccupancyGrid:
-        spec = self.u.spec[0]
+        spec = self.priv.scene
         if not extra:
-            return self.u.grid(spec)
+            return self.priv.grid()
         # An open container: its body stands where it stands, its open drawer/door is `extra`.
-        c = self.u._container[0]
+        c = self.priv.container
         body = {}
         if c is not None:
             rec = spec.receptacle(c["rid"])
@@ -133,9 +140,9 @@ class OracleExpert:
 
     # -- the script ----------------------------------------------------------------------------
     def _script(self):
-        task = self.u.TASK
+        task = self.priv.task
         if task == "navigate":
-            yield from self._navigate_to(self.u._nav_target[0, :2].tolist())
+            yield from self._navigate_to(self.priv.nav_target)
             return
         if task == "pick":
             yield from self._pick(at_start=True)
@@ -144,10 +151,10 @@ class OracleExpert:
             yield from self._place(at_start=True)
             return
         if task == "open":
-            c = self.u._container[0]
+            c = self.priv.container
             yield from self._open(c["rid"], c["link"])
             return
-        ep = self.u.ep[0]
+        ep = self.priv.episode
         if ep.container is not None:
             yield from self._open(ep.container.receptacle, ep.container.link)
             if self.failure:
@@ -306,12 +313,7 @@ class OracleExpert:
         yield from self._arm_follow(self._joint_path(rest), grasp)
 
     def _boxes(self):
-        open_links = {}
-        for rid, art in self.u._arts[0].items():
-            q = art.get_qpos()[0]
-            for k, lk in enumerate(self.u.spec[0].receptacle(rid).links):
-                open_links[(rid, lk.name)] = float(q[k])
-        return scene_boxes(self.u.spec[0], open_links)
+        return scene_boxes(self.priv.scene, self.priv.receptacle_qpos())
 
     def _reach(self, point_world, grasp: float, approach: float = 0.12):
         """Ready pose → a collision-checked approach (from the front, higher, or from above) → the point."""
@@ -355,13 +357,13 @@ class OracleExpert:
 
     # -- skills --------------------------------------------------------------------------------
     def _front_normal(self, rid):
-        yaw = self.u.spec[0].receptacle(rid).pose[2]
+        yaw = self.priv.scene.receptacle(rid).pose[2]
         return (math.cos(yaw), math.sin(yaw))
 
     def _pick(self, at_start: bool = False):
-        obj = self.u.target.pose.p[0].clone()
-        rid = self.u.ep[0].target.receptacle
-        rec = self.u.spec[0].receptacle(rid)
+        obj = self.priv.target_position().clone()
+        rid = self.priv.episode.target.receptacle
+        rec = self.priv.scene.receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         prefer = _stand_distance(float(obj[2]))
         open_parts = self._open_obstacles()
@@ -379,9 +381,9 @@ class OracleExpert:
         if self.failure:
             return
         above = torch.tensor([0.0, 0.0, 0.05])
-        yield from self._reach_closer(lambda: self.u.target.pose.p[0] + above, grasp=0.0, tol=0.10)
+        yield from self._reach_closer(lambda: self.priv.target_position() + above, grasp=0.0, tol=0.10)
         yield _action(grasp=1.0)
-        held = self.u._grasp[0].held
+        held = self.priv.held
         if held is None or held.name != "target":
             self.failure = "grasp_missed"
             if held is not None:
@@ -393,9 +395,9 @@ class OracleExpert:
         yield from self._retract(grasp=1.0)
 
     def _place(self, at_start: bool = False):
-        goal = torch.tensor(self.u.ep[0].goal.position, dtype=torch.float32)
-        rid = self.u.ep[0].goal.receptacle
-        rec = self.u.spec[0].receptacle(rid)
+        goal = torch.tensor(self.priv.episode.goal.position, dtype=torch.float32)
+        rid = self.priv.episode.goal.receptacle
+        rec = self.priv.scene.receptacle(rid)
         normal = self._front_normal(rid) if rec.access == "front" else None
         yield from self._unfold(grasp=1.0)
         yield from self._navigate_to(goal[:2].tolist(), extra=self._open_obstacles(), normal=normal,
@@ -403,9 +405,9 @@ class OracleExpert:
         if self.failure:
             return
         # Put the object's centre (not the gripper) at the goal: keep the current grasp offset.
-        offset = self.u.agent.tcp.pose.p[0] - self.u.target.pose.p[0]
+        offset = self.u.agent.tcp.pose.p[0] - self.priv.target_position()
         yield from self._reach_closer(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0, tol=PLACE_TOL,
-                                      measure=lambda: float(torch.linalg.norm(self.u.target.pose.p[0] - goal)))
+                                      measure=lambda: float(torch.linalg.norm(self.priv.target_position() - goal)))
         yield _action(grasp=-1.0)
         for _ in range(10):  # let it settle before moving the arm away
             yield _action()
@@ -413,26 +415,22 @@ class OracleExpert:
 
     def _open_obstacles(self):
         """The opened container's moving part, as an obstacle for base planning."""
-        from ..envs.base import link_open_aabb
-
-        c = self.u._container[0]
-        if c is None or float(self.u.container_fraction()[0]) < 0.2:
+        c = self.priv.container
+        if c is None or self.priv.container_fraction() < 0.2:
             return ()
-        rec = self.u.spec[0].receptacle(c["rid"])
-        q = float(c["art"].get_qpos()[0, c["index"]])
+        rec = self.priv.scene.receptacle(c["rid"])
+        q = self.priv.joint_position(c)
         return (link_open_aabb(rec, c["link"], q),)
 
     def _handle_world(self, rid, link):
-        g = next(item for item in self.u._grasp[0].graspables
-                 if item.kind == "handle" and item.receptacle == rid and item.link == link)
-        return g.reference_point()
+        return self.priv.handle(rid, link).reference_point()
 
     def _joint_fraction(self, c) -> float:
-        return float(c["art"].get_qpos()[0, c["index"]]) / c["upper"]
+        return self.priv.joint_position(c) / c["upper"]
 
     def _open(self, rid, link):
-        rec = self.u.spec[0].receptacle(rid)
-        c = self.u._joint_info(0, rid, link)
+        rec = self.priv.scene.receptacle(rid)
+        c = self.priv.joint(rid, link)
         normal = self._front_normal(rid)
         handle = self._handle_world(rid, link)
         yield from self._tuck(grasp=0.0)
@@ -443,7 +441,7 @@ class OracleExpert:
         yield from self._turn_to(math.atan2(-normal[1], -normal[0]))
         yield from self._reach(handle, grasp=0.0, approach=0.10)
         yield _action(grasp=1.0)
-        held = self.u._grasp[0].held
+        held = self.priv.held
         if held is None or held.kind != "handle":
             self.failure = "handle_missed"
             if held is not None:
@@ -470,16 +468,16 @@ class OracleExpert:
         """Carry the held handle round the hinge with the base: the gripper, a point ahead of the
         wheel axle, is steered along the arc (for a point at distance L ahead of a differential
         drive, v = ṗ·h and ω = ṗ·h⊥ / L make it follow any velocity ṗ)."""
-        rec = self.u.spec[0].receptacle(c["rid"])
+        rec = self.priv.scene.receptacle(c["rid"])
         lk = rec.link(c["link"])
         hinge = np.asarray(rec.to_world(lk.joint.origin)[:2])
         sign = math.copysign(1.0, lk.joint.axis[2])
         g0 = self.u.agent.tcp.pose.p[0, :2].numpy() - hinge
-        q0 = float(c["art"].get_qpos()[0, c["index"]])
+        q0 = self.priv.joint_position(c)
         goal_q = target_fraction * c["upper"]
         best, since_best = q0, 0
         for _ in range(400):
-            q = float(c["art"].get_qpos()[0, c["index"]])
+            q = self.priv.joint_position(c)
             if q >= goal_q or not self._holding():
                 return
             # Stop at the widest opening reached once the door stalls or starts swinging back: near
@@ -506,7 +504,7 @@ class OracleExpert:
 
     def _push_door_open(self, c):
         """With the door part open, push the inside of its free edge further round the hinge."""
-        rec = self.u.spec[0].receptacle(c["rid"])
+        rec = self.priv.scene.receptacle(c["rid"])
         lk = rec.link(c["link"])
         hinge = np.asarray(rec.to_world(lk.joint.origin)[:2])
         sign = math.copysign(1.0, lk.joint.axis[2])

@@ -17,7 +17,7 @@ import numpy as np
 import sapien
 
 from .objects import ObjectKind, Primitive
-from .spec import Box, Link, Receptacle, SceneSpec
+from .spec import Box, Link, Receptacle, SceneSpec, local_rect_aabb
 
 FURNITURE_FRICTION = (0.6, 0.5)  # static, dynamic
 OBJECT_FRICTION = (0.9, 0.8)
@@ -117,6 +117,22 @@ def link_motion(link: Link, q: float) -> sapien.Pose:
     else:  # revolute, about the joint frame's +x
         motion = sapien.Pose(q=[math.cos(q / 2), math.sin(q / 2), 0.0, 0.0])
     return frame * motion * frame.inv()
+
+
+def link_open_aabb(rec: Receptacle, link_name: str, q: float):
+    """World AABB (x0, y0, x1, y1) of a link's parts with its joint at q (an opened drawer or door
+    as an obstacle for the base)."""
+    link = rec.link(link_name)
+    move = link_motion(link, q)
+    xs, ys = [], []
+    for part in link.parts:
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                corner = [part.center[0] + sx * part.half_size[0], part.center[1] + sy * part.half_size[1], part.center[2]]
+                p = (move * sapien.Pose(corner)).p
+                xs.append(p[0])
+                ys.append(p[1])
+    return local_rect_aabb(rec.pose, (min(xs), min(ys), max(xs), max(ys)))
 
 
 def _build_articulation(art_builder, name: str):
