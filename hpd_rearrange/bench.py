@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io_utils import atomic_write_text
+
 DEFAULT_STEPS = 300
 VECTOR_STEP_FRACTION = 0.4  # vector rows: 0.4 · steps vector steps of 6 instances (the noisiest rows)
 ROUNDS = 5  # ours/floor alternate in this many rounds
@@ -541,13 +543,6 @@ def format_table(rows: list[dict], goals: dict) -> str:
     return "\n".join(lines)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hpd_rearrange.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -581,8 +576,8 @@ def main(argv=None) -> int:
     print(table)
     print(f"\nload average before {load_before[0]:.2f}, after {result['load_average_after'][0]:.2f} "
           f"({os.cpu_count()} cores); {result['wall_seconds']:.0f} s")
-    _atomic_write(out_dir / "bench.json", json.dumps(result, indent=2))
-    _atomic_write(out_dir / "bench.md", table + "\n")
+    atomic_write_text(out_dir / "bench.json", json.dumps(result, indent=2))
+    atomic_write_text(out_dir / "bench.md", table + "\n")
     return 0
 
 
