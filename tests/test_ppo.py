@@ -149,13 +149,16 @@ def test_recurrent_ppo_learns_the_memory_task():
     ppo = RecurrentPPO(pol, cfg, total_updates=60)
     col = RolloutCollector(env, pol, st, cfg.gammas(env.task_index))
     col.start(seed=0)
-    history = []
+    history, value_error = [], []
     for _ in range(60):
         episodes, _ = col.collect(cfg.gae_lambda)
+        value_error.append(float((st.returns - st.values[:-1]).abs().mean()))
         ppo.update(st)
         history.append(sum(e.success for e in episodes) / len(episodes))
     assert sum(history[:3]) / 3 < 0.7  # starts at chance
     assert sum(history[-5:]) / 5 >= 0.95, history
+    # The critic learned the returns too: with the value loss zeroed its error stays where it began.
+    assert sum(value_error[-5:]) / 5 < 0.3 * sum(value_error[:3]) / 3, value_error
 
 
 def test_stage_oracle_is_stored_with_the_observation_it_describes():
@@ -173,3 +176,36 @@ def test_stage_oracle_is_stored_with_the_observation_it_describes():
     main_rows = st.relevance[1:4, :3]
     assert torch.equal(main_rows.sum(-1), torch.ones(3, 3))  # exactly one stage relevant on main rows
     assert st.relevance[:, 3].abs().sum() == 0  # and none on the pick row
+
+
+def _collected(tasks: dict[str, int], rollout: int = 8):
+    env = make_toy_env(EnvConfig(tasks=tasks, max_episode_steps=6, seed=0), ToyEnvConfig(kind="rearrange"))
+    pol = small_policy()
+    st = RolloutStorage(rollout, env.num_envs, env.single_observation_space, (2, 16), 10, 4, env.task_index)
+    col = RolloutCollector(env, pol, st, PPOConfig().gammas(env.task_index))
+    col.start(seed=0)
+    col.collect(0.95)
+    return pol, st
+
+
+def test_update_loss_is_the_mean_of_per_task_means_with_unequal_env_counts():
+    """Three main-task envs and one navigate env: a plain sample mean would weigh main 3:1."""
+    pol, st = _collected({"main": 3, "navigate": 1})
+    for weighting, expect_task_mean in (("task_mean", True), ("sample_mean", False)):
+        ppo = RecurrentPPO(pol, PPOConfig(num_minibatches=1, task_weighting=weighting))
+        adv = st.advantages.clone()
+        mb = next(iter(st.minibatches(1, 0, adv, torch.Generator().manual_seed(0))))
+        _, stats, *_ = ppo._minibatch_loss(mb)
+        per_task = [stats["loss_task/main"], stats["loss_task/navigate"]]
+        assert abs(per_task[0] - per_task[1]) > 1e-4  # the two weightings differ on this batch
+        task_avg = sum(per_task) / 2
+        sample_avg = (3 * per_task[0] + per_task[1]) / 4
+        assert stats["loss/rl"] == pytest.approx(task_avg if expect_task_mean else sample_avg, rel=1e-5)
+
+
+def test_each_update_steps_the_learning_rate_schedule():
+    pol, st = _collected({"main": 2, "pick": 1})
+    ppo = RecurrentPPO(pol, PPOConfig(lr=1e-3, lr_final=0.0, num_minibatches=1, epochs=1), total_updates=4)
+    lrs = [ppo.update(st)["lr"] for _ in range(3)]
+    assert lrs == pytest.approx([0.75e-3, 0.5e-3, 0.25e-3])
+    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(0.25e-3)

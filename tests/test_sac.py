@@ -85,3 +85,20 @@ def test_sac_resume_reproduces_the_run(tmp_path):
     for name, tensor in full["agent"]["actor"].items():
         assert torch.equal(tensor, resumed["agent"]["actor"][name]), name
     assert torch.equal(full["buffer"]["data"]["obs"], resumed["buffer"]["data"]["obs"])
+
+
+def test_sac_spd_trainer_learns_with_the_prior_frozen(tmp_path):
+    """The trainer's SPD path at a real learning rate: π̂ moves, the prior π does not."""
+    prior_run = tmp_path / "prior"
+    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={prior_run}"]))
+    prior = load_checkpoint(prior_run / "checkpoints" / "last.pt")
+    run = tmp_path / "spd"
+    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={run}", "finetune.method=spd",
+                                          f"finetune.prior={prior_run / 'checkpoints' / 'last.pt'}",
+                                          "sac.lr=1e-2", "sac.learning_starts=32"]))
+    spd = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert spd["agent"]["updates"] > 0
+    moved = [name for name, t in prior["agent"]["actor"].items() if not torch.equal(t, spd["agent"]["actor"][name])]
+    assert moved, "the new actor never moved"
+    for name, tensor in prior["agent"]["actor"].items():
+        assert torch.equal(tensor, spd["agent"]["prior"][name]), f"prior weight {name} changed"
