@@ -136,3 +136,31 @@ def test_sac_checkpoints_act_with_tanh_of_the_actor_mean(tmp_path):
     with pytest.raises(CheckpointError, match=r"obs_keys: checkpoint has .*'task_id'\], the env has .*'obj_start'"):
         small = gym.spaces.Dict({k: v for k, v in space.spaces.items() if k != "task_id"})
         CheckpointPolicy(path, small, ACTION_SPACE)
+
+
+def test_the_checkpoint_module_owns_the_format_and_builds_the_acting_policy(toy_checkpoint):
+    """`hpd_rearrange.train.checkpoint.load_acting_policy` is what `CheckpointPolicy` acts with;
+    the evaluator's policy module reads no checkpoint field itself, and the checkpoint module
+    does not import the simulator."""
+    import inspect
+    import subprocess
+    import sys
+
+    import hpd_rearrange.eval.policies as policies
+    from hpd_rearrange.train.checkpoint import load_acting_policy
+
+    space = observation_space("state", 128)
+    acting = load_acting_policy(toy_checkpoint, space, 10)
+    pol = CheckpointPolicy(toy_checkpoint, space, ACTION_SPACE)
+    assert acting.algo == pol.algo == "ppo" and acting.step == pol.step_count == load_checkpoint(toy_checkpoint)["step"]
+    obs = [env_obs(space, np.random.default_rng(2)) for _ in range(3)]
+    acting.reset()
+    pol.reset()
+    np.testing.assert_array_equal(np.stack([acting.act(o) for o in obs]), np.stack([pol.act(o) for o in obs]))
+    source = inspect.getsource(policies)
+    for key in ('"architecture"', '"model"', '"agent"', '"actor"', '"policy"', "ckpt["):
+        assert key not in source, key
+    code = ("import sys, hpd_rearrange.train.checkpoint; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('mani_skill', 'sapien')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

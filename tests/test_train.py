@@ -32,6 +32,25 @@ def tiny(run_dir, *extra) -> TrainConfig:
     return load_config(TrainConfig, None, [*TINY, f"log.run_dir={run_dir}", *extra])
 
 
+def assert_same_run(a, b, where: str = "checkpoint") -> None:
+    """Two checkpoints hold the same run state: every tensor (bit for bit), number, string and
+    key equal — model, learner, RNGs, env state, rollout carry, logs — except the run folder and
+    the measured speeds."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), (where, set(a) ^ set(b))
+        for k in a:
+            if k not in ("run_dir", "steps_per_s"):
+                assert_same_run(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list | tuple):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_run(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, (where, a, b)
+
+
 def test_cli_run_writes_checkpoint_logs_and_success_curves(tmp_path, capsys):
     run = tmp_path / "run"
     rc = main([*TINY, "log.tensorboard=true", f"log.run_dir={run}", "total_steps=96"])
@@ -61,6 +80,7 @@ def test_resume_reproduces_the_next_update(tmp_path):
     full = load_checkpoint(a / "checkpoints" / "update_000003.pt")
     resumed = load_checkpoint(b / "checkpoints" / "last.pt")
     assert resumed["update"] == 3 and resumed["step"] == full["step"]
+    assert_same_run(full, resumed)  # weights, optimiser, RNGs, env state, rollout carry, logs: all of it
     for name, tensor in full["model"].items():
         assert torch.equal(tensor, resumed["model"][name]), name
     for pid, state in full["learner"]["optimizer"]["state"].items():

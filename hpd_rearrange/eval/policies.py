@@ -13,7 +13,9 @@
   it back, zeroed); SAC checkpoints (`algo: sac`) act with tanh of their actor's mean. Before
   any weight is loaded, the checkpoint's observation spec (image keys and shape, state keys and
   sizes), action size and task count are compared with the evaluation env's; a difference is a
-  `CheckpointError` naming the file, the field and both values.
+  `CheckpointError` naming the file, the field and both values. The checkpoint format, its safe
+  loader (plain data only: no code in the file runs) and the acting network are
+  `hpd_rearrange.train.checkpoint`'s; this module reads no checkpoint field itself.
 
 `PolicySpec` is the picklable description a worker process builds its policy from.
 """
@@ -25,15 +27,13 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 
-from ..config import ConfigError, from_dict
-from ..contract import ACTION_DIM, TASK_NAMES
-from ..train.checkpoint import CheckpointError, check_architecture, load_checkpoint, load_weights
+from ..contract import ACTION_DIM
+from ..train import checkpoint as checkpoint_format
+from ..train.checkpoint import CheckpointError
 from .splits import file_sha256
 
 POLICY_KINDS = ("random", "oracle", "checkpoint")
-MAIN_TASK = TASK_NAMES.index("main")
 
 
 @dataclass(frozen=True)
@@ -81,32 +81,16 @@ class OraclePolicy:
         return self.expert.failure
 
 
-def _field(path: Path, ckpt: dict, *keys: str):
-    """ckpt[k0][k1]... or a CheckpointError naming the missing field."""
-    value = ckpt
-    for i, k in enumerate(keys):
-        if not isinstance(value, dict) or k not in value:
-            raise CheckpointError(f"{path}: checkpoint has no field {'.'.join(keys[:i + 1])!r}")
-        value = value[k]
-    return value
-
-
 def checkpoint_env_settings(path: Path | str, ckpt: dict) -> dict:
     """The observation settings the checkpoint was trained with (the evaluation env must match)."""
-    env = _field(Path(path), ckpt, "config", "env")
-    return {"obs_mode": env.get("obs_mode", "state"), "camera_size": int(env.get("camera_size", 128))}
-
-
-def _compare(path: Path, what: str, saved: dict, env: dict) -> None:
-    diffs = [f"{k}: checkpoint has {saved.get(k, '<missing>')!r}, the env has {env.get(k, '<missing>')!r}"
-             for k in sorted(set(saved) | set(env)) if saved.get(k) != env.get(k)]
-    if diffs:
-        raise CheckpointError(f"{path}: the checkpoint's {what} differs from the evaluation env's — "
-                              + "; ".join(diffs))
+    return checkpoint_format.env_settings(path, ckpt)
 
 
 class CheckpointPolicy:
-    """A trained checkpoint acting deterministically on the main task (see the module docstring)."""
+    """A trained checkpoint acting deterministically on the main task (see the module docstring).
+
+    Loading, checking and acting are `hpd_rearrange.train.checkpoint.load_acting_policy`'s; this
+    adds the check that the file is still the one the evaluation hashed."""
 
     def __init__(self, path: Path | str, obs_space: gym.spaces.Dict, action_space: gym.spaces.Box | None = None,
                  ckpt: dict | None = None, expected_sha256: str | None = None):
@@ -114,101 +98,33 @@ class CheckpointPolicy:
         if expected_sha256 is not None and self.path.is_file() and file_sha256(self.path) != expected_sha256:
             raise CheckpointError(f"{self.path}: the file changed during the evaluation (sha256 differs from "
                                   f"{expected_sha256})")
-        ckpt = load_checkpoint(self.path) if ckpt is None else ckpt
-        self.algo = ckpt.get("algo")
         action_dim = int(action_space.shape[0]) if action_space is not None else ACTION_DIM
-        arch = _field(self.path, ckpt, "architecture")
-        if self.algo == "ppo":
-            self._init_ppo(ckpt, arch, obs_space, action_dim)
-        elif self.algo == "sac":
-            self._init_sac(ckpt, arch, obs_space, action_dim)
-        else:
-            raise CheckpointError(f"{self.path}: field 'algo' is {self.algo!r}; this evaluator reads 'ppo' and 'sac' "
-                                  "checkpoints")
-        self.step_count = ckpt.get("step")
+        self.policy = checkpoint_format.load_acting_policy(self.path, obs_space, action_dim, ckpt)
+        self.algo = self.policy.algo
+        self.step_count = self.policy.step
 
-    # -------------------------------------------------------------------- recurrent PPO policy
-    def _init_ppo(self, ckpt: dict, arch: dict, obs_space: gym.spaces.Dict, action_dim: int) -> None:
-        from ..policy import ObsLayout, PolicyConfig, RecurrentActorCritic
+    @property
+    def net(self):
+        """The PPO network (None for a SAC checkpoint)."""
+        return self.policy.net
 
-        try:
-            layout = ObsLayout.from_space(obs_space)
-        except ValueError as e:
-            raise CheckpointError(f"{self.path}: the evaluation env's observation space is unusable: {e}") from None
-        saved_obs = _field(self.path, ckpt, "architecture", "obs")
-        _compare(self.path, "observation spec", saved_obs, layout.signature())
-        _compare(self.path, "action and task sizes",
-                 {"action_dim": arch.get("action_dim"), "num_tasks": arch.get("num_tasks")},
-                 {"action_dim": action_dim, "num_tasks": len(TASK_NAMES)})
-        try:
-            cfg = from_dict(PolicyConfig, _field(self.path, ckpt, "config", "policy"), f"{self.path}: config.policy")
-        except ConfigError as e:
-            raise CheckpointError(str(e)) from None
-        net = RecurrentActorCritic(cfg, obs_space, action_dim, len(TASK_NAMES))
-        check_architecture(self.path, arch, net.signature())
-        load_weights(self.path, net, _field(self.path, ckpt, "model"))
-        self.net = net.eval().requires_grad_(False)
-        self.layout = layout
-        self.keys = (*layout.image_keys, *layout.state_keys)
-        self.task = torch.tensor([MAIN_TASK])
-        self.reset()
+    @property
+    def actor(self):
+        """The SAC actor (None for a PPO checkpoint)."""
+        return self.policy.actor
 
-    # -------------------------------------------------------------------- SAC actor
-    def _init_sac(self, ckpt: dict, arch: dict, obs_space: gym.spaces.Dict, action_dim: int) -> None:
-        from ..algos.sac import SquashedGaussianActor
-
-        env_keys = sorted(obs_space.spaces)
-        images = [k for k in env_keys if len(obs_space[k].shape) != 1]
-        env_spec = {"obs_keys": env_keys, "obs_dim": sum(int(np.prod(obs_space[k].shape)) for k in env_keys),
-                    "action_dim": action_dim}
-        saved = {k: arch.get(k) for k in ("obs_keys", "obs_dim", "action_dim")}
-        _compare(self.path, "observation spec", saved, env_spec)
-        if images:
-            raise CheckpointError(f"{self.path}: a SAC checkpoint reads state vectors only; the env has images {images}")
-        hidden = arch.get("hidden")
-        log_std = arch.get("log_std")
-        if not isinstance(hidden, list) or not isinstance(log_std, list) or len(log_std) != 2:
-            raise CheckpointError(f"{self.path}: architecture fields 'hidden' / 'log_std' are {hidden!r} / {log_std!r}")
-        actor = SquashedGaussianActor(env_spec["obs_dim"], action_dim, hidden, *log_std)
-        load_weights(self.path, actor, _field(self.path, ckpt, "agent", "actor"))
-        self.actor = actor.eval().requires_grad_(False)
-        self.keys = tuple(env_keys)
-        self.reset()
-
-    # -------------------------------------------------------------------- acting
     def reset(self, seed_words: tuple[int, ...] = (0,)) -> None:
-        if self.algo == "ppo":
-            self.hidden = self.net.initial_state(1)
-            self.start = torch.ones(1, dtype=torch.bool)
-            self.prev = torch.zeros(1, self.net.action_dim)
+        self.policy.reset()
 
-    def _tensors(self, obs: dict) -> dict[str, torch.Tensor]:
-        missing = [k for k in self.keys if k not in obs]
-        if missing:
-            raise CheckpointError(f"{self.path}: the observation lacks keys {missing} the checkpoint reads")
-        return {k: torch.as_tensor(np.asarray(obs[k], dtype=np.float32)).unsqueeze(0) for k in self.keys}
-
-    @torch.no_grad()
     def act(self, obs: dict) -> np.ndarray:
-        t = self._tensors(obs)
-        if self.algo == "sac":
-            mean, _ = self.actor.dist(torch.cat([t[k].reshape(1, -1) for k in self.keys], dim=-1))
-            return torch.tanh(mean)[0].numpy().astype(np.float32)
-        out = self.net.step(t, self.hidden, self.start, self.task, self.prev if self.net.cfg.prev_action else None)
-        self.hidden = out.hidden
-        self.start = torch.zeros(1, dtype=torch.bool)
-        action = out.mean.clamp(-1.0, 1.0)
-        self.prev = action
-        return action[0].numpy().astype(np.float32)
+        return self.policy.act(obs)
 
 
 def describe_checkpoint(path: Path | str) -> tuple[dict, dict]:
     """(the checkpoint loaded, its description for the result JSON); errors name the file."""
     path = Path(path)
-    ckpt = load_checkpoint(path)
-    desc = {"path": str(path), "sha256": file_sha256(path), "algo": ckpt.get("algo"), "step": ckpt.get("step"),
-            "update": ckpt.get("update"), "architecture": ckpt.get("architecture"), "config": ckpt.get("config")}
-    return ckpt, desc
+    ckpt = checkpoint_format.load_checkpoint(path)
+    return ckpt, {"path": str(path), "sha256": file_sha256(path), **checkpoint_format.describe(path, ckpt)}
 
 
 def build_policy(spec: PolicySpec, env) -> RandomPolicy | OraclePolicy | CheckpointPolicy:

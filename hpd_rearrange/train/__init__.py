@@ -3,15 +3,27 @@
 from .config import LogConfig, TrainConfig
 
 
-def train(cfg: TrainConfig, resume: str | None = None) -> dict:
-    """Run one training session (rank-local under torchrun); returns the summary dict."""
+def make_trainer(cfg: TrainConfig, resume: str | None = None):
+    """The trainer of `cfg.algo`, built (env, networks, checkpoint or prior loaded) but not run.
+
+    Bad input shows here, before any training: a config the env cannot use, a checkpoint that
+    does not fit, an episode file that cannot be read."""
     if cfg.algo == "sac":
         from .sac_trainer import SACTrainer
 
-        return SACTrainer(cfg, resume).run()
+        return SACTrainer(cfg, resume)
     from .trainer import PPOTrainer
 
-    return PPOTrainer(cfg, resume).run()
+    return PPOTrainer(cfg, resume)
 
 
-__all__ = ["LogConfig", "TrainConfig", "train"]
+def train(cfg: TrainConfig, resume: str | None = None) -> dict:
+    """Run one training session (rank-local under torchrun); returns the summary dict.
+
+    A SIGINT / SIGTERM stops it at an update boundary with a final checkpoint:
+    `summary["interrupted"]` is then the signal's name (else None). A resume of a run that is
+    already at `total_steps` writes nothing and returns `summary["already_complete"] = True`."""
+    return make_trainer(cfg, resume).run()
+
+
+__all__ = ["LogConfig", "TrainConfig", "make_trainer", "train"]

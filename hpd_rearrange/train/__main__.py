@@ -5,18 +5,26 @@ simulator's easy training episodes). `--config ssd_easy` reads configs/ssd_easy.
 `key.sub=value` overrides any field (`ppo.lr=1e-4 env.workers=2`). `--resume` continues a run
 from its checkpoint with the checkpoint's config (overrides still apply on top).
 Multi-process: `torchrun --nproc_per_node=K -m hpd_rearrange.train ...` (DD-PPO).
+
+Exit status: 0 done (also: a resume of a run already at total_steps, which says so and writes
+nothing); 2 bad input — a config value, a checkpoint, an episode file — reported as one
+`error:` line, before anything is written; 130 / 143 stopped by SIGINT (Ctrl-C) / SIGTERM, after
+writing a final checkpoint (at an update boundary: a rollout in progress is dropped) and the
+summary; `--resume` that checkpoint to continue.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import ConfigError, dump_yaml, load_config
 from ..io_utils import data_root
-from .checkpoint import CheckpointError, load_checkpoint
+from .checkpoint import CheckpointError, field, load_checkpoint, progress
 from .config import TrainConfig
 
 
@@ -33,7 +41,15 @@ def resolve_config(name: str) -> Path:
     return candidates[1] / f"{name}.yaml"  # not found: the error names the repository's configs folder
 
 
-def parse_args(argv: list[str] | None = None) -> tuple[TrainConfig, str | None, bool]:
+@dataclass
+class Args:
+    cfg: TrainConfig
+    resume: str | None
+    print_only: bool
+    resumed_at: tuple[int, int] | None  # (step, update) of the --resume checkpoint
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
     parser = argparse.ArgumentParser(prog="python -m hpd_rearrange.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", help="configs/NAME.yaml or a YAML path (default: the built-in CPU SSD run)")
@@ -43,33 +59,64 @@ def parse_args(argv: list[str] | None = None) -> tuple[TrainConfig, str | None, 
     args = parser.parse_args(argv)
     if args.resume and args.config:
         parser.error("--resume continues with the checkpoint's own config; pass overrides instead of --config")
+    resumed_at = None
     if args.resume:
         ckpt = load_checkpoint(args.resume)
-        cfg = load_config(TrainConfig, None, args.overrides, base=ckpt["config"])
+        resumed_at = progress(args.resume, ckpt)
+        cfg = load_config(TrainConfig, None, args.overrides, base=field(args.resume, ckpt, "config"))
     else:
         cfg = load_config(TrainConfig, resolve_config(args.config) if args.config else None, args.overrides)
-    return cfg, args.resume, args.print_config
+    return Args(cfg, args.resume, args.print_config, resumed_at)
+
+
+def _error(e: BaseException) -> int:
+    print("error: " + " ".join(str(e).splitlines()), file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        cfg, resume, print_only = parse_args(argv)
+        args = parse_args(argv)
     except (ConfigError, CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if print_only:
+        return _error(e)
+    cfg = args.cfg
+    if args.print_only:
         print(dump_yaml(cfg), end="")
         return 0
-    from . import train
-    from .trainer import EnvUnavailableError
+    from . import make_trainer
+    from .trainer import EnvUnavailableError, already_complete_note
 
+    if args.resumed_at is not None and args.resumed_at[0] >= cfg.total_steps:
+        print(already_complete_note(args.resume, *args.resumed_at, cfg.total_steps), file=sys.stderr)
+        return 0
     try:
-        summary = train(cfg, resume)
-    except (ConfigError, CheckpointError, EnvUnavailableError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if summary.get("rank", 0) == 0:
+        # Everything that reads input happens here: the env (and its episode file), the checkpoint
+        # or prior, the networks. A ValueError here is bad input (episode files raise SpecError, a
+        # ValueError), not a bug in the loop.
+        trainer = make_trainer(cfg, args.resume)
+    except (ConfigError, CheckpointError, EnvUnavailableError, ValueError) as e:
+        return _error(e)
+    except KeyboardInterrupt:
+        print("interrupted while starting: nothing written", file=sys.stderr)
+        return 130
+    try:
+        summary = trainer.run()
+    except KeyboardInterrupt:
+        print(f"interrupted again while stopping: no final checkpoint written (the last one, if any, is "
+              f"{Path(cfg.log.run_dir) / 'checkpoints' / 'last.pt'})", file=sys.stderr)
+        return 130
+    main_rank = summary.get("rank", 0) == 0
+    if summary.get("already_complete"):
+        return 0
+    if main_rank:
         print(json.dumps(summary, indent=1))
+    if summary.get("interrupted"):
+        name = summary["interrupted"]
+        if main_rank:
+            print(f"interrupted by {name}: wrote the final checkpoint {summary['checkpoint']} (update "
+                  f"{summary['updates']}, step {summary['steps']}) and the summary; continue with: "
+                  f"python -m hpd_rearrange.train --resume {summary['checkpoint']}", file=sys.stderr)
+        return 128 + signal.Signals[name].value
     return 0
 
 

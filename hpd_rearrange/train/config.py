@@ -29,8 +29,12 @@ class LogConfig:
     success_window: int = 100  # episodes per task in "recent success"
 
     def __post_init__(self) -> None:
-        if self.checkpoint_every < 0 or self.success_window < 1:
-            raise ValueError("log.checkpoint_every must be >= 0 and log.success_window >= 1")
+        if not self.run_dir.strip():
+            raise ValueError(f"log.run_dir: must name a folder, got {self.run_dir!r}")
+        if self.checkpoint_every < 0:
+            raise ValueError(f"log.checkpoint_every: must be >= 0, got {self.checkpoint_every}")
+        if self.success_window < 1:
+            raise ValueError(f"log.success_window: must be >= 1, got {self.success_window}")
 
 
 @dataclass
@@ -62,5 +66,7 @@ class TrainConfig:
             raise ValueError(f"device: expected auto, cpu or cuda, got {self.device!r}")
         if self.total_steps < 1:
             raise ValueError(f"total_steps: must be >= 1, got {self.total_steps}")
+        if self.torch_threads < 0:
+            raise ValueError(f"torch_threads: must be >= 0 (0: torch's default), got {self.torch_threads}")
         if self.finetune.active and not self.finetune.prior:
             raise ValueError(f"finetune.method {self.finetune.method!r} needs finetune.prior (a checkpoint path)")

@@ -4,12 +4,18 @@ form (Eq. 5–8) or the Tab. II baselines, from a SAC prior checkpoint.
 The SAC policy is feed-forward, so it sees the flat concatenation of the state vectors
 (including the task one-hot: there are no teachers to hide it from). One process only —
 DD-PPO-style multi-process training is the recurrent-PPO path.
+
+Checkpoints hold the agent, the replay buffer (`sac.checkpoint_buffer`), the env state (toy
+envs), the RNGs and the log interval in progress, so a resume continues exactly. SIGINT /
+SIGTERM are acted on after the env step (and its gradient steps) in progress: the run saves a
+final checkpoint there and stops (`summary["interrupted"]` names the signal).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -22,18 +28,46 @@ from ..contract import TASK_NAMES
 from ..io_utils import atomic_write_text
 from . import distributed as dist_utils
 from .checkpoint import (
-    CheckpointError,
     check_architecture,
-    load_checkpoint,
+    load_for_resume,
+    load_prior,
     load_weights,
+    progress,
     rng_state,
-    save_checkpoint,
+    save_sac_checkpoint,
     set_rng_state,
     to_device,
 )
 from .config import TrainConfig
 from .logger import TrainLogger
-from .trainer import build_env, check_env, checkpoint_dir, seed_everything
+from .trainer import (
+    StopSignals,
+    already_complete_note,
+    build_env,
+    check_env,
+    checkpoint_dir,
+    remove_stale_temp_files,
+    seed_everything,
+)
+
+
+def sac_resume_note(path: str, step: int, update: int, env_restored: bool, buffer_restored: bool,
+                    reset_seed: int) -> str:
+    """What a SAC resume restores, exactly."""
+    head = (f"resume: {path}: update {update}, step {step}: actor, critics, targets, optimisers, temperature, RNG "
+            "states, counters and logs are restored")
+    parts = []
+    if not buffer_restored:
+        parts.append("the replay buffer is not (the checkpoint was saved with sac.checkpoint_buffer=false): it "
+                     "refills from empty")
+    if not env_restored:
+        parts.append(f"the environment cannot save its state, so every env starts a new episode (reset seed "
+                     f"{reset_seed}) and episodes in progress at the checkpoint are dropped")
+    if parts:
+        return head + "; " + "; ".join(parts) + "; training goes on from there, not step for step as the " \
+            "uninterrupted run would have"
+    return head + ", and so are the replay buffer and the environment state; the run continues exactly as the " \
+        "uninterrupted run would have"
 
 
 class SACTrainer:
@@ -57,13 +91,10 @@ class SACTrainer:
         torch.manual_seed(cfg.seed)
         prior = None
         if cfg.finetune.active:
-            pck = load_checkpoint(cfg.finetune.prior)
-            if pck.get("algo") != "sac":
-                raise CheckpointError(f"{cfg.finetune.prior}: algo {pck.get('algo')!r} checkpoint, a SAC prior is needed")
-            check_architecture(cfg.finetune.prior, pck["architecture"], self.signature(obs_dim))
+            weights = load_prior(cfg.finetune.prior, "sac", self.signature(obs_dim))
             prior = SquashedGaussianActor(obs_dim, self.action_dim, cfg.sac.hidden, cfg.sac.min_log_std,
                                           cfg.sac.max_log_std)
-            load_weights(cfg.finetune.prior, prior, pck["agent"]["actor"])
+            load_weights(cfg.finetune.prior, prior, weights)
         self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device)
         self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed)
         n = self.env.num_envs
@@ -75,6 +106,11 @@ class SACTrainer:
         self.vstep = 0
         self.update = 0
         self.step = 0
+        # The log interval in progress (checkpointed: a run can stop between two logged updates).
+        self.episodes: list[EpisodeRecord] = []
+        self.sums: dict[str, float] = {}
+        self.count = 0
+        self.resumed_from = resume
         if resume:
             self._restore(resume, obs_dim)
         else:
@@ -91,92 +127,116 @@ class SACTrainer:
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: Path) -> None:
-        save_checkpoint(path, {
-            "algo": "sac", "architecture": self.signature(self.agent.obs_dim), "agent": self.agent.state_dict(),
-            "buffer": self.buffer.state_dict() if self.cfg.sac.checkpoint_buffer else None,
-            "step": self.step, "vstep": self.vstep, "update": self.update, "obs": self.obs,
-            "env": self.env.state_dict() if hasattr(self.env, "state_dict") else None,
-            "rng": rng_state(), "random_actions": self.random_actions.get_state(),
-            "config": to_dict(self.cfg), "logger": self.logger.state_dict()})
+        save_sac_checkpoint(
+            path, architecture=self.signature(self.agent.obs_dim), agent=self.agent.state_dict(),
+            buffer=self.buffer.state_dict() if self.cfg.sac.checkpoint_buffer else None, step=self.step,
+            vstep=self.vstep, update=self.update, obs=self.obs,
+            env=self.env.state_dict() if hasattr(self.env, "state_dict") else None, rng=rng_state(),
+            random_actions=self.random_actions.get_state(),
+            pending={"episodes": [[e.task, e.ret, e.length, e.success] for e in self.episodes], "sums": self.sums,
+                     "count": self.count},
+            config=to_dict(self.cfg), logger=self.logger.state_dict())
 
     def _restore(self, path: str, obs_dim: int) -> None:
-        ckpt = load_checkpoint(path)
-        if ckpt.get("algo") != "sac":
-            raise CheckpointError(f"{path}: algo {ckpt.get('algo')!r} checkpoint cannot resume a SAC run")
+        ckpt = load_for_resume(path, "sac")
         check_architecture(path, ckpt["architecture"], self.signature(obs_dim))
         self.agent.load_state_dict(to_device(ckpt["agent"], self.device))
         if ckpt["buffer"] is not None:
             self.buffer.load_state_dict(ckpt["buffer"])
-        self.step, self.vstep, self.update = ckpt["step"], ckpt["vstep"], ckpt["update"]
+        self.step, self.update = progress(path, ckpt)
+        self.vstep = int(ckpt["vstep"])
         self.logger.load_state_dict(ckpt["logger"])
-        if ckpt["env"] is not None and hasattr(self.env, "load_state_dict"):
+        pending = ckpt["pending"]
+        self.episodes = [EpisodeRecord(int(t), float(r), int(n), bool(s)) for t, r, n, s in pending["episodes"]]
+        self.sums, self.count = dict(pending["sums"]), int(pending["count"])
+        restored = ckpt["env"] is not None and hasattr(self.env, "load_state_dict")
+        if restored:
             self.env.load_state_dict(ckpt["env"])
             self.obs = ckpt["obs"].to(self.device)
         else:
             self.obs = self._vec(self.env.reset(seed=self.cfg.env.seed + self.vstep))
         self.random_actions.set_state(ckpt["random_actions"])
         set_rng_state(ckpt["rng"])
+        if self.vstep < self.total_vsteps:
+            print(sac_resume_note(path, self.step, self.update, restored, ckpt["buffer"] is not None,
+                                  self.cfg.env.seed + self.vstep), file=sys.stderr)
 
     # ------------------------------------------------------------------ the loop
+    def _summary(self, session_steps: int, elapsed: float, interrupted: str | None, **extra) -> dict:
+        cfg = self.cfg
+        return {"steps": self.step, "updates": self.update, "steps_per_s": session_steps / max(1e-9, elapsed),
+                "success": self.logger.recent_success(), "checkpoint": str(checkpoint_dir(cfg) / "last.pt"),
+                "run_dir": cfg.log.run_dir, "rank": 0, "interrupted": interrupted, **extra}
+
     def run(self) -> dict:
         cfg, sac, env = self.cfg, self.cfg.sac, self.env
         n = env.num_envs
         ckpt_dir = checkpoint_dir(cfg)
+        if self.vstep >= self.total_vsteps:  # a resume of a finished run: write nothing
+            print(already_complete_note(self.resumed_from, self.step, self.update, cfg.total_steps), file=sys.stderr)
+            env.close()
+            return self._summary(0, 1.0, None, already_complete=True)
+        remove_stale_temp_files(Path(cfg.log.run_dir))
         self.logger.start(self.step)
         session_start, session_steps = time.perf_counter(), 0
-        episodes: list[EpisodeRecord] = []
-        sums: dict[str, float] = {}
-        count = 0
         t0 = time.perf_counter()
+        stop = StopSignals(immediate=False, abort_on_second=True)  # acted on after the env step in progress
+        interrupted = None
         try:
-            while self.vstep < self.total_vsteps:
-                if self.step < sac.learning_starts:
-                    action = torch.rand(n, self.action_dim, generator=self.random_actions).to(self.device) * 2 - 1
-                else:
-                    with torch.no_grad():
-                        action, _, _ = self.agent.actor.sample(self.obs)
-                next_obs, reward, terminated, truncated, info = env.step(action)
-                reward = reward.to(self.device, torch.float32)
-                check_finite({"reward": reward}, "env output")
-                done = (terminated | truncated).to(self.device)
-                nxt = self._vec(next_obs)
-                real_next = nxt
-                if bool(done.any()):
-                    final = self._vec(info["final_obs"])
-                    real_next = torch.where(done.unsqueeze(1), final, nxt)
-                    ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
-                                         info["episode_success"].cpu())
-                    for i in torch.nonzero(done).flatten().tolist():
-                        episodes.append(EpisodeRecord(int(env.task_index[i]), float(ret[i]), int(length[i]),
-                                                      bool(succ[i])))
-                self.buffer.add(obs=self.obs, action=action, reward=reward,
-                                prior_reward=info["prior_reward"].to(self.device, torch.float32),
-                                next_obs=real_next, terminal=terminated.to(self.device).float())
-                self.obs = nxt
-                self.vstep += 1
-                self.step += n
-                session_steps += n
-                if self.step >= sac.learning_starts and self.buffer.size >= sac.batch_size:
-                    for _ in range(sac.updates_per_step):
-                        for k, v in self.agent.update(self.buffer.sample(sac.batch_size)).items():
-                            sums[k] = sums.get(k, 0.0) + v
-                        count += 1
-                if self.vstep % sac.log_interval == 0 or self.vstep == self.total_vsteps:
-                    self.update += 1
-                    sps = n * sac.log_interval / max(1e-9, time.perf_counter() - t0)
-                    self.logger.log_update(self.step, self.update, episodes,
-                                           {k: v / count for k, v in sums.items()} if count else {}, sps)
-                    episodes, sums, count, t0 = [], {}, 0, time.perf_counter()
+            with stop:
+                while self.vstep < self.total_vsteps:
+                    if self.step < sac.learning_starts:
+                        action = torch.rand(n, self.action_dim, generator=self.random_actions).to(self.device) * 2 - 1
+                    else:
+                        with torch.no_grad():
+                            action, _, _ = self.agent.actor.sample(self.obs)
+                    next_obs, reward, terminated, truncated, info = env.step(action)
+                    reward = reward.to(self.device, torch.float32)
+                    check_finite({"reward": reward}, "env output")
+                    done = (terminated | truncated).to(self.device)
+                    nxt = self._vec(next_obs)
+                    real_next = nxt
+                    if bool(done.any()):
+                        final = self._vec(info["final_obs"])
+                        real_next = torch.where(done.unsqueeze(1), final, nxt)
+                        ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
+                                             info["episode_success"].cpu())
+                        for i in torch.nonzero(done).flatten().tolist():
+                            self.episodes.append(EpisodeRecord(int(env.task_index[i]), float(ret[i]), int(length[i]),
+                                                               bool(succ[i])))
+                    self.buffer.add(obs=self.obs, action=action, reward=reward,
+                                    prior_reward=info["prior_reward"].to(self.device, torch.float32),
+                                    next_obs=real_next, terminal=terminated.to(self.device).float())
+                    self.obs = nxt
+                    self.vstep += 1
+                    self.step += n
+                    session_steps += n
+                    if self.step >= sac.learning_starts and self.buffer.size >= sac.batch_size:
+                        for _ in range(sac.updates_per_step):
+                            for k, v in self.agent.update(self.buffer.sample(sac.batch_size)).items():
+                                self.sums[k] = self.sums.get(k, 0.0) + v
+                            self.count += 1
                     last = self.vstep == self.total_vsteps
-                    if last or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0):
-                        self.save(ckpt_dir / "last.pt")
-                        self.logger.write_artifacts()
+                    saved = False
+                    if self.vstep % sac.log_interval == 0 or last:
+                        self.update += 1
+                        sps = n * sac.log_interval / max(1e-9, time.perf_counter() - t0)
+                        metrics = {k: v / self.count for k, v in self.sums.items()} if self.count else {}
+                        self.logger.log_update(self.step, self.update, self.episodes, metrics, sps)
+                        self.episodes, self.sums, self.count, t0 = [], {}, 0, time.perf_counter()
+                        if last or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0):
+                            self.save(ckpt_dir / "last.pt")
+                            self.logger.write_artifacts()
+                            saved = True
+                    if stop.requested is not None:
+                        interrupted = stop.requested
+                        if not saved:
+                            self.save(ckpt_dir / "last.pt")
+                            self.logger.write_artifacts()
+                        break
         finally:
             self.logger.close()
             env.close()
-        elapsed = time.perf_counter() - session_start
-        summary = {"steps": self.step, "updates": self.update, "steps_per_s": session_steps / max(1e-9, elapsed),
-                   "success": self.logger.recent_success(), "checkpoint": str(ckpt_dir / "last.pt"),
-                   "run_dir": cfg.log.run_dir, "rank": 0}
+        summary = self._summary(session_steps, time.perf_counter() - session_start, interrupted)
         atomic_write_text(Path(cfg.log.run_dir) / "summary.json", json.dumps(summary, indent=1))
         return summary
