@@ -13,7 +13,16 @@ SUBSKILLS = TASK_NAMES[1:]
 
 ACTION_DIM = 10  # 7 arm joint deltas, 2 base (forward, yaw rate), 1 grasp
 GRASP_DIM = 9
+# The grasp dimension grasps above +GRASP_THRESHOLD, releases below −GRASP_THRESHOLD and changes
+# nothing in between. A dead zone rather than the sign: under a Gaussian policy the sign flips
+# whenever the sample crosses 0, so an object held at mean 0.8 with std 1 would be dropped in 21%
+# of steps; with the dead zone and std 0.3 in 1e-5 of them.
+GRASP_THRESHOLD = 0.5
 
 # State observation entries (every obs_mode has them; depth mode adds head_depth / arm_depth).
 STATE_SHAPES = {"joint": 7, "ee_pos": 3, "is_holding": 1, "obj_start": 6, "goal": 6, "task_id": len(TASK_NAMES)}
 DEPTH_KEYS = ("head_depth", "arm_depth")
+# Optional privileged entry (`waypoint_obs=True`): the shortest path's point ~1 m ahead toward
+# where the base must go next, in the base frame (x, y), and the geodesic distance left.
+WAYPOINT_KEY = "waypoint"
+WAYPOINT_DIM = 3

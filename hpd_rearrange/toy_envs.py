@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .contract import ACTION_DIM, STATE_SHAPES, TASK_NAMES
+from .contract import ACTION_DIM, GRASP_DIM, GRASP_THRESHOLD, STATE_SHAPES, TASK_NAMES
 from .envs.config import EnvConfig
 
 
@@ -64,6 +64,8 @@ class _ToyVecEnv(abc.ABC):
         unknown = set(env_cfg.tasks) - set(TASK_NAMES)
         if unknown:
             raise ValueError(f"env.tasks: unknown task names {sorted(unknown)} (known: {list(TASK_NAMES)})")
+        if env_cfg.waypoint_obs:
+            raise ValueError("env.waypoint_obs: the toy envs have no apartment map (it needs env_kind: maniskill)")
         self.cfg = env_cfg
         self.device = torch.device(device)
         self.task_names = TASK_NAMES
@@ -231,8 +233,8 @@ class ToyRearrangeVecEnv(_ToyVecEnv):
         near_obj = (self.base - self.obj).norm(dim=1) < self.REACH
         opens = (~self.opened) & near_obj & (action[:, 0] > 0.5)
         self.opened = self.opened | opens
-        grasps = (~self.holding) & self.opened & near_obj & (action[:, 9] > 0.5)
-        releases = self.holding & (action[:, 9] < -0.5)
+        grasps = (~self.holding) & self.opened & near_obj & (action[:, GRASP_DIM] > GRASP_THRESHOLD)
+        releases = self.holding & (action[:, GRASP_DIM] < -GRASP_THRESHOLD)
         self.holding = (self.holding | grasps) & ~releases
         self.obj = torch.where(self.holding.unsqueeze(1) | releases.unsqueeze(1), self.base, self.obj)
         placed = releases & ((self.obj - self.goal).norm(dim=1) < self.REACH)

@@ -118,9 +118,13 @@ def test_finetuning_starts_from_the_prior(tmp_path, method):
     assert summary["steps"] == 32
     ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
     for name, tensor in prior_model.items():
+        assert torch.equal(tensor, ckpt["prior_model"][name])  # the prior is frozen, statistics included
+        if ".state_norm." in name:  # observation statistics keep running on the new task's data
+            if name.endswith(".count"):
+                assert float(ckpt["model"][name]) > float(tensor)
+            continue
         same = torch.equal(tensor, ckpt["model"][name])
         assert same != (method == "spd" and name.startswith("value_head.")), name  # SPD's value function is new
-        assert torch.equal(tensor, ckpt["prior_model"][name])
 
 
 def test_shipped_configs_load_and_never_train_on_evaluation_splits():

@@ -54,6 +54,8 @@ class PPOConfig:
     task_gamma: dict[str, float] = field(default_factory=dict)  # per-task γ (AuxDistill: main 0.999)
     gae_lambda: float = 0.95
     normalize_advantage: str = "per_task"  # "per_task" | "batch" | "none"
+    # Rewards divided by each task's running std of the discounted return (algos/reward_scaling.py).
+    scale_rewards: bool = True
     task_weighting: str = "task_mean"  # "task_mean" (Eq. 4) | "sample_mean"
 
     def __post_init__(self) -> None:
@@ -110,12 +112,14 @@ def linear_schedule(cfg: PPOConfig, total_updates: int) -> Callable[[int], float
 class RecurrentPPO:
     def __init__(self, policy: RecurrentActorCritic, cfg: PPOConfig, ssd: SSDConfig | None = None,
                  finetune: FinetuneConfig | None = None, total_updates: int = 1,
-                 grad_reducer: Callable[[list[nn.Parameter]], None] | None = None, seed: int = 0):
+                 grad_reducer: Callable[[list[nn.Parameter]], None] | None = None, seed: int = 0,
+                 stat_reducer: Callable[[torch.Tensor], torch.Tensor] | None = None):
         self.policy = policy
         self.cfg = cfg
         self.ssd = ssd or SSDConfig(enabled=False)
         self.finetune = finetune or FinetuneConfig()
         self.grad_reducer = grad_reducer
+        self.stat_reducer = stat_reducer  # sums a tensor over ranks (the observation statistics)
         self.params = [p for p in policy.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.adam_eps)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, linear_schedule(cfg, total_updates))
@@ -163,6 +167,8 @@ class RecurrentPPO:
                 n_mb += 1
         self.scheduler.step()
         self.updates += 1
+        # After the update: the next rollout and the update on it share one normalisation.
+        self.policy.update_obs_stats({k: v[:-1] for k, v in storage.obs.items()}, self.stat_reducer)
         out = {name: v / counts[name] for name, v in sums.items()}
         out["lr"] = self.optimizer.param_groups[0]["lr"]
         returns, values = storage.returns, storage.values[:-1]

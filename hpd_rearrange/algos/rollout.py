@@ -20,6 +20,7 @@ import torch
 
 from ..policy import RecurrentActorCritic
 from ..policy import distributions as D
+from .reward_scaling import RewardScaler
 from .spd import FinetuneConfig, residual_reward, spd_ppo_reward
 from .storage import RolloutStorage
 
@@ -41,7 +42,8 @@ def check_finite(tensors: dict[str, torch.Tensor], what: str) -> None:
 
 class RolloutCollector:
     def __init__(self, env, policy: RecurrentActorCritic, storage: RolloutStorage, gamma: torch.Tensor,
-                 prior: RecurrentActorCritic | None = None, finetune: FinetuneConfig | None = None):
+                 prior: RecurrentActorCritic | None = None, finetune: FinetuneConfig | None = None,
+                 scale_rewards: bool = False):
         self.env, self.policy, self.storage = env, policy, storage
         self.device = storage.device
         self.task_ids = storage.task_ids
@@ -51,6 +53,8 @@ class RolloutCollector:
         if self.finetune.active and prior is None:
             raise ValueError(f"finetune.method {self.finetune.method!r} needs a prior policy")
         self.prior_hidden = prior.initial_state(env.num_envs, self.device) if prior is not None else None
+        # Rewards reach the storage divided by each task's running return std (see reward_scaling.py).
+        self.scaler = RewardScaler(self.task_ids, policy.num_tasks, self.gamma, enabled=scale_rewards)
 
     def _obs(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {k: v.to(self.device, torch.float32) for k, v in obs.items()}
@@ -66,12 +70,15 @@ class RolloutCollector:
             self.prior_hidden = self.prior.initial_state(n, self.device)
 
     def carry_state(self) -> dict:
-        return {"storage": self.storage.carry(), "prior_hidden": self.prior_hidden}
+        return {"storage": self.storage.carry(), "prior_hidden": self.prior_hidden,
+                "reward_scaler": self.scaler.state_dict()}
 
     def load_carry_state(self, state: dict) -> None:
         c = state["storage"]
         self.storage.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"], c["relevance"])
         self.prior_hidden = state["prior_hidden"]
+        if "reward_scaler" in state:
+            self.scaler.load_state_dict(state["reward_scaler"])
 
     @torch.no_grad()
     def collect(self, gae_lambda: float) -> tuple[list[EpisodeRecord], dict[str, float]]:
@@ -115,6 +122,7 @@ class RolloutCollector:
                 sums["spd/prior_log_prob"] += float(prior_lp[ft_mask].mean())
                 sums["spd/log_prob"] += float(log_prob[ft_mask].mean())
                 sums["spd/reward"] += float(r[ft_mask].mean())
+            r = self.scaler.scale(r, done)
             boot = truncated & ~terminated
             if bool(boot.any()):
                 rows = torch.nonzero(boot).flatten()

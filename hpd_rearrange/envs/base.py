@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import OrderedDict
 
 import numpy as np
 import sapien
@@ -45,7 +46,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs import Actor
 
-from ..contract import ACTION_DIM, GRASP_DIM, TASK_NAMES
+from ..contract import ACTION_DIM, GRASP_DIM, GRASP_THRESHOLD, TASK_NAMES, WAYPOINT_KEY
 from ..episodes.schema import EpisodeSpec
 from ..scenes.builder import build_object, build_structure, joint_frame
 from ..scenes.objects import OBJECT_KINDS
@@ -56,7 +57,7 @@ from .episode_source import episode_dataset, resolve_episodes
 from .fast_scene import FastCpuScene
 from .frames import to_frame_many, wrap_angle, yaw_of
 from .grasp import Graspable, MagicGrasp
-from .navigation import STANDING_REACH
+from .navigation import STANDING_REACH, GeodesicField, grid_graph, standing_cells
 from .privileged import PrivilegedView
 from .render_assets import DEFAULT_MAX_FACES, fetch_render_urdf
 from .robot import ARM_JOINTS, ARM_REST, FetchHPD, camera_shader_config, rest_qpos
@@ -64,6 +65,8 @@ from .stage import stage_relevance
 
 # Reset options: ours (episode_index) and ManiSkill's own.
 RESET_OPTION_KEYS = frozenset({"episode_index", "env_idx", "reconfigure", "reset_to_env_states"})
+FIELD_CACHE = 64  # geodesic fields kept per env (a field is ~0.1 MB; building one takes ~2 ms)
+WAYPOINT_MAX_DIST = 30.0  # metres: the waypoint's distance entry where no path exists
 SUCCESS_RADIUS = 0.15  # metres, object centre → goal
 OPEN_FRACTION = {"drawer_cabinet": 0.9, "fridge": 0.75}  # open-skill success, of the joint range
 FACING_TOLERANCE = 0.5  # rad, navigate success: base heading vs direction to the target
@@ -90,7 +93,7 @@ class TaskEnvBase(FastCpuScene):
                  grasp_mode: str = "magic", camera_size: int = 128, horizon: int | None = None,
                  scene_store: SceneStore | None = None, obs_mode: str = "state", robot_uids=None,
                  render_mesh: str = "decimated", render_max_faces: int = DEFAULT_MAX_FACES,
-                 camera_shader: str = "depth", **kwargs):
+                 camera_shader: str = "depth", waypoint_obs: bool = False, **kwargs):
         if grasp_mode not in ("magic", "physical"):
             raise ValueError(f"grasp_mode must be 'magic' or 'physical', got {grasp_mode!r}")
         if episode_order not in ("sample", "sequential"):
@@ -115,6 +118,9 @@ class TaskEnvBase(FastCpuScene):
         self.task_index = TASK_NAMES.index(self.TASK)
         self._cursor = 0
         self._grids: dict[str, OccupancyGrid] = {}
+        self._graphs: dict[str, tuple] = {}
+        self._field_cache: OrderedDict = OrderedDict()  # (scene, x, y) → GeodesicField, LRU
+        self.waypoint_obs = bool(waypoint_obs)
         # A per-env agent class carries the camera settings: no class-level state is shared between envs.
         # The robot's visual meshes are render-only: simplified ones cut the CPU render cost ~10×
         # (see render_assets.py); collision shapes, and so physics, are the same in every mode.
@@ -158,6 +164,34 @@ class TaskEnvBase(FastCpuScene):
         if spec.scene_id not in self._grids:
             self._grids[spec.scene_id] = OccupancyGrid(spec)
         return self._grids[spec.scene_id]
+
+    def geodesic_field(self, spec: SceneSpec, point) -> GeodesicField:
+        """Geodesic distances (closed receptacles) to the cells the base can work at `point` from."""
+        key = (spec.scene_id, round(float(point[0]), 3), round(float(point[1]), 3))
+        field = self._field_cache.pop(key, None)
+        if field is None:
+            grid = self.grid(spec)
+            if spec.scene_id not in self._graphs:
+                self._graphs[spec.scene_id] = grid_graph(grid)
+            field = GeodesicField(grid, standing_cells(grid, (float(point[0]), float(point[1]))),
+                                  self._graphs[spec.scene_id])
+        self._field_cache[key] = field
+        while len(self._field_cache) > FIELD_CACHE:
+            self._field_cache.popitem(last=False)
+        return field
+
+    def _base_targets(self, i: int) -> dict[str, list[float]]:
+        """The points the base has to reach in this episode: the object's start and the goal."""
+        return {"object": self.obj_start_pos[i].tolist(), "goal": self.goal_pos[i].tolist()}
+
+    def target_field(self, i: int, name: str) -> GeodesicField:
+        """The geodesic field of env i's base target `name` (built on first use, then cached)."""
+        return self.geodesic_field(self.spec[i], self._targets[i][name])
+
+    def _current_base_target(self, s: dict) -> list[str]:
+        """Per env, which of `_base_targets` the base heads for now: the goal while the target is
+        held, else the object."""
+        return ["goal" if h else "object" for h in s["holding_target"].tolist()]
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
@@ -287,6 +321,10 @@ class TaskEnvBase(FastCpuScene):
             self.agent.robot.set_qvel(self.agent.robot.get_qvel() * 0)
             self._reset_trackers(env_idx)
             self._task_initialize(env_idx)
+            if not hasattr(self, "_targets") or len(self._targets) != self.num_envs:
+                self._targets = [None] * self.num_envs
+            for i in env_idx.tolist():
+                self._targets[i] = self._base_targets(i)
         # The start state is final: the first observation's renders run while ManiSkill resets the
         # controllers and computes the info (nothing moves in between).
         self._begin_render()
@@ -369,7 +407,7 @@ class TaskEnvBase(FastCpuScene):
         self._events = self._no_events()
         self._events_counted = False
         self._flags_before = {k: v.clone() for k, v in self._flags.items()}
-        self._apply_grasp(torch.sign(action[:, GRASP_DIM]))
+        self._apply_grasp(action[:, GRASP_DIM])
         ctrl = action.clone()
         # Magic grasp: fingers stay open. Physical: +1 closes (ManiSkill's Fetch gripper +1 opens).
         ctrl[:, GRASP_DIM] = 1.0 if self.grasp_mode == "magic" else -action[:, GRASP_DIM]
@@ -378,19 +416,20 @@ class TaskEnvBase(FastCpuScene):
         return obs, reward, terminated, truncated, info
 
     def _apply_grasp(self, command: torch.Tensor) -> None:
-        """Magic grasp: command > 0 grasps (if nothing is held), < 0 releases, 0 keeps the state."""
+        """Magic grasp: command > GRASP_THRESHOLD grasps (if nothing is held), < −GRASP_THRESHOLD
+        releases, anything in between keeps the state (the contract's dead zone)."""
         if self.grasp_mode != "magic":
             return
         for i in range(self.num_envs):
             g = self._grasp[i]
-            if command[i] > 0 and g.held is None:
+            if command[i] > GRASP_THRESHOLD and g.held is None:
                 item = g.nearest()
                 if item is not None:
                     g.attach(item)
                     key = {"object": "grasped_target" if item.name == "target" else "grasped_other",
                            "handle": "grasped_handle"}[item.kind]
                     self._events[key][i] = True
-            elif command[i] < 0 and g.held is not None:
+            elif command[i] < -GRASP_THRESHOLD and g.held is not None:
                 item = g.release()
                 if item.name == "target":
                     self._events["released_target"][i] = True
@@ -553,9 +592,25 @@ class TaskEnvBase(FastCpuScene):
             goal=torch.cat([in_base[:, 2], in_ee[:, 1]], dim=-1),
             task_id=task,
         )
+        if self.waypoint_obs:
+            obs[WAYPOINT_KEY] = self._waypoints(s)
         if self.obs_mode == "depth":
             self._depth_observation(obs)
         return obs
+
+    def _waypoints(self, s: dict) -> torch.Tensor:
+        """(N, 3): the shortest path's point ~1 m ahead toward the current base target, in the base
+        frame (x, y), and the geodesic distance left (privileged: from the apartment's map)."""
+        rows = []
+        for i, name in enumerate(self._current_base_target(s)):
+            x, y = s["base_xy"][i].tolist()
+            wx, wy, d = self.target_field(i, name).waypoint(x, y)
+            rows.append((wx, wy, min(d, WAYPOINT_MAX_DIST)))
+        w = torch.tensor(rows, dtype=torch.float32, device=self.device)
+        yaw = s["base_yaw"]
+        dx, dy = w[:, 0] - s["base_xy"][:, 0], w[:, 1] - s["base_xy"][:, 1]
+        c, si = torch.cos(yaw), torch.sin(yaw)
+        return torch.stack([c * dx + si * dy, -si * dx + c * dy, w[:, 2]], dim=-1).float()
 
     # ------------------------------------------------------------------------------------------
     # reward

@@ -36,6 +36,10 @@ class EnvConfig:
     worker_slots: list[list[int]] | None = None
     sim_backend: str = "cpu"  # "cpu" | "gpu" (ManiSkill batched GPU simulation)
     max_episode_steps: int | None = None  # None: each task's own budget (main task 1500)
+    # Privileged observation `waypoint` (contract.WAYPOINT_KEY): the shortest path's point ~1 m
+    # ahead toward where the base must go, and the geodesic distance left. State mode sees no
+    # walls; this is its cheap, documented stand-in for perception (off: the paper's observation).
+    waypoint_obs: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -16,14 +16,14 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from ..contract import ACTION_DIM, DEPTH_KEYS, STATE_SHAPES
+from ..contract import ACTION_DIM, DEPTH_KEYS, STATE_SHAPES, WAYPOINT_DIM, WAYPOINT_KEY
 from .registration import BATCHED_ENV_IDS, TASK_ENV_IDS
 from .robot import CAMERA_FAR, CAMERA_NEAR
 
 POSITION_BOUND = 30.0  # metres
 
 
-def observation_space(obs_mode: str, camera_size: int) -> spaces.Dict:
+def observation_space(obs_mode: str, camera_size: int, waypoint: bool = False) -> spaces.Dict:
     # Positions are bounded by the apartment (at most ~12 m across) and the arm's reach.
     bounds = {"joint": 2 * np.pi, "ee_pos": 3.0, "is_holding": (0.0, 1.0), "obj_start": POSITION_BOUND,
               "goal": POSITION_BOUND, "task_id": (0.0, 1.0)}
@@ -31,6 +31,9 @@ def observation_space(obs_mode: str, camera_size: int) -> spaces.Dict:
     for key, size in STATE_SHAPES.items():  # the shared contract fixes keys and sizes
         low, high = bounds[key] if isinstance(bounds[key], tuple) else (-bounds[key], bounds[key])
         s[key] = spaces.Box(low, high, (size,), np.float32)
+    if waypoint:
+        s[WAYPOINT_KEY] = spaces.Box(np.array([-POSITION_BOUND, -POSITION_BOUND, 0.0], np.float32),
+                                     np.full(WAYPOINT_DIM, POSITION_BOUND, np.float32), dtype=np.float32)
     if obs_mode == "depth":
         for key in DEPTH_KEYS:
             s[key] = spaces.Box(CAMERA_NEAR, CAMERA_FAR, (1, camera_size, camera_size), np.float32)
@@ -57,7 +60,8 @@ class HPDGymEnv(gym.Wrapper):
         base = env.unwrapped
         if base.num_envs != 1 or base.gpu_sim_enabled:
             raise ValueError("HPDGymEnv wraps one CPU environment; use the vector env for batches")
-        self.observation_space = observation_space(base.obs_mode, getattr(base.agent, "camera_size", 128))
+        self.observation_space = observation_space(base.obs_mode, getattr(base.agent, "camera_size", 128),
+                                                   base.waypoint_obs)
         self.action_space = ACTION_SPACE
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -91,6 +91,7 @@ from .navigation import STANDING_REACH, GeodesicField, cell_centers, grid_graph,
 from .robot import ARM_CARRY, ARM_REST
 
 MAX_DELTA = 0.2  # clip per-step distance changes (an attach can jump the object)
+GEO_CAP = 50.0  # metres: a geodesic distance where no path exists
 LIFT_TARGET = 0.05
 # Start states put the base within this distance of what it works on; if no free cell is that
 # close (e.g. an opened drawer takes the spot), the next, larger distance is tried.
@@ -106,10 +107,29 @@ def _newly(flags_before: dict, flags: dict, key: str) -> torch.Tensor:
     return (flags[key] & ~flags_before[key]).float()
 
 
+def _heading_potential(s: dict) -> torch.Tensor:
+    """navigate: 0.5·cos(heading error) within 1.5 m of the target, else 0 (a potential: turning
+    away and back, or leaving and re-entering the disc, earns nothing)."""
+    return torch.where(s["nav_dist"] <= 1.5, 0.5 * torch.cos(s["nav_heading"]), 0.0)
+
+
+def _lift_potential(s: dict) -> torch.Tensor:
+    """pick: 2 × the target's height gain (up to the 5 cm success height) while it is held."""
+    return torch.where(s["holding_target"], 2.0 * s["lift"].clamp(0.0, LIFT_TARGET), 0.0)
+
+
 class MainTask(TaskEnvBase):
     TASK = "main"
     HORIZON = 1500
     PRIOR_EXCLUDED_TERMS = ("open_progress", "open_bonus")
+
+    def _task_state(self, s):
+        # Base-level distances are geodesic (around walls and furniture), arm-level ones straight.
+        xy = s["base_xy"].tolist()
+        geo = {name: torch.tensor([self.target_field(i, name).distance(x, y) for i, (x, y) in enumerate(xy)],
+                                  device=self.device) for name in ("object", "goal")}
+        return {"reach_obj": torch.nan_to_num(geo["object"], posinf=GEO_CAP) + s["d_ee_obj"],
+                "reach_goal": torch.nan_to_num(geo["goal"], posinf=GEO_CAP) + s["d_obj_goal"]}
 
     def _reward_terms(self, s, prev, info):
         hold, was = s["holding_target"], prev["holding_target"]
@@ -118,8 +138,8 @@ class MainTask(TaskEnvBase):
         at_goal = s["d_obj_goal"] <= SUCCESS_RADIUS
         hard_unopened = self.is_hard & ~fb["opened"]
         return dict(
-            approach=torch.where(~hold & ~was, _delta(prev["d_ee_obj"], s["d_ee_obj"]), 0.0),
-            carry=torch.where(hold & was, _delta(prev["d_obj_goal"], s["d_obj_goal"]), 0.0),
+            approach=torch.where(~hold & ~was, _delta(prev["reach_obj"], s["reach_obj"]), 0.0),
+            carry=torch.where(hold & was, _delta(prev["reach_goal"], s["reach_goal"]), 0.0),
             pick=_newly(fb, f, "picked"),
             drop=-1.0 * (self._events["released_target"] & ~at_goal).float(),
             place=success,
@@ -229,10 +249,9 @@ class NavigateTask(SubSkillBase):
         return success, torch.zeros_like(success)
 
     def _reward_terms(self, s, prev, info):
-        near = s["nav_dist"] <= 1.5
         return dict(
             progress=_delta(prev["nav_geo"], s["nav_geo"]),
-            heading=torch.where(near, 0.5 * (torch.cos(s["nav_heading"]) - torch.cos(prev["nav_heading"])), 0.0),
+            heading=_heading_potential(s) - _heading_potential(prev),
             success=10.0 * info["success"].float(),
         )
 
@@ -279,11 +298,10 @@ class PickTask(SubSkillBase):
     def _reward_terms(self, s, prev, info):
         hold, was = s["holding_target"], prev["holding_target"]
         ev = self._events
-        lift_gain = (s["lift"].clamp(max=LIFT_TARGET) - prev["lift"].clamp(max=LIFT_TARGET)).clamp(-MAX_DELTA, MAX_DELTA)
         return dict(
             approach=torch.where(~hold & ~was, 2.0 * _delta(prev["d_ee_obj"], s["d_ee_obj"]), 0.0),
-            grasp=2.0 * ev["grasped_target"].float(),
-            lift=torch.where(hold & was, 2.0 * lift_gain, 0.0),
+            grasp=2.0 * _newly(self._flags_before, self._flags, "picked"),
+            lift=_lift_potential(s) - _lift_potential(prev),
             wrong_grasp=-1.0 * ev["grasped_other"].float(),
             drop=-2.0 * ev["released_target"].float(),
             success=10.0 * info["success"].float(),
@@ -342,8 +360,17 @@ class OpenTask(SubSkillBase):
 
     def _task_initialize(self, env_idx):
         # The open skill tracks its chosen joint as "the container" (fraction, handle point).
+        if not hasattr(self, "_handle_paid") or self._handle_paid.shape[0] != self.num_envs:
+            self._handle_paid = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         for i in env_idx.tolist():
             self._container[i] = self._joint_info(i, *self._open_choice[i])
+            self._handle_paid[i] = False
+
+    def _base_targets(self, i):
+        return {"handle": self._container[i]["handle"].tolist()}
+
+    def _current_base_target(self, s):
+        return ["handle"] * self.num_envs
 
     def _task_state(self, s):
         return {"d_ee_handle": torch.linalg.norm(s["tcp"] - self._handle_points(), dim=-1)}
@@ -363,9 +390,11 @@ class OpenTask(SubSkillBase):
 
     def _reward_terms(self, s, prev, info):
         holding_handle = s["holding_handle"]
+        first_grasp = self._events["grasped_handle"] & ~self._handle_paid  # paid once per episode
+        self._handle_paid |= self._events["grasped_handle"]
         return dict(
             approach=torch.where(~holding_handle & ~prev["holding_handle"], _delta(prev["d_ee_handle"], s["d_ee_handle"]), 0.0),
-            handle=2.0 * self._events["grasped_handle"].float(),
+            handle=2.0 * first_grasp.float(),
             open_progress=10.0 * (s["open_frac"] - prev["open_frac"]).clamp(-0.2, 0.2),
             success=10.0 * info["success"].float(),
         )

@@ -108,7 +108,7 @@ def balanced_slots(costs, workers: int) -> list[list[int]]:
 
 def _env_kwargs(cfg: EnvConfig) -> dict:
     return dict(episodes=cfg.episodes, difficulty=cfg.difficulty, obs_mode=cfg.obs_mode, grasp_mode=cfg.grasp_mode,
-                camera_size=cfg.camera_size, horizon=cfg.max_episode_steps)
+                camera_size=cfg.camera_size, horizon=cfg.max_episode_steps, waypoint_obs=cfg.waypoint_obs)
 
 
 class EnvGroup:
@@ -242,7 +242,7 @@ class MultiTaskVecEnv:
         kwargs = _env_kwargs(cfg)
         from .gym_env import ACTION_SPACE, observation_space
 
-        self.single_observation_space = observation_space(cfg.obs_mode, cfg.camera_size)
+        self.single_observation_space = observation_space(cfg.obs_mode, cfg.camera_size, cfg.waypoint_obs)
         self.single_action_space = ACTION_SPACE
         if cfg.workers <= 0:
             self._local = EnvGroup(self.slots, kwargs)

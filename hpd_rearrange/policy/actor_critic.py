@@ -71,11 +71,13 @@ class RecurrentActorCritic(nn.Module):
         head_in = cfg.hidden_size + task_dim
         # Small initial mean (gain 0.01) so the first policy is close to the log-std's noise.
         self.mean_head = _orthogonal(nn.Linear(head_in, action_dim), 0.01)
+        log_std0 = torch.tensor(cfg.log_std_vector(action_dim))
         if cfg.std == "state":
             self.log_std_head = _orthogonal(nn.Linear(head_in, action_dim), 0.01)
-            nn.init.constant_(self.log_std_head.bias, cfg.log_std_init)
+            with torch.no_grad():
+                self.log_std_head.bias.copy_(log_std0)
         else:
-            self.log_std_param = nn.Parameter(torch.full((num_tasks, action_dim), cfg.log_std_init))
+            self.log_std_param = nn.Parameter(log_std0.expand(num_tasks, action_dim).clone())
         self.value_head = _orthogonal(nn.Linear(head_in, num_tasks if cfg.per_task_value else 1), 1.0)
 
     # ----------------------------------------------------------------------------- pieces
@@ -90,6 +92,14 @@ class RecurrentActorCritic(nn.Module):
     def initial_state(self, batch: int, device: torch.device | str | None = None) -> Hidden:
         shape = (self.cfg.num_layers, batch, self.cfg.hidden_size)
         return torch.zeros(shape, device=device), torch.zeros(shape, device=device)
+
+    @torch.no_grad()
+    def update_obs_stats(self, obs: dict[str, torch.Tensor], reduce=None) -> None:
+        """Merge a batch of observations (any leading shape) into the state normaliser, if any.
+        `reduce` sums a tensor over distributed ranks (see `RunningNorm.update`)."""
+        norm = getattr(self.encoder, "state_norm", None)
+        if norm is not None:
+            norm.update(self.layout.state_vector(obs), reduce)
 
     def encode_task(self, task_ids: torch.Tensor) -> torch.Tensor:
         if self.cfg.task_encoding == "embedding":

@@ -47,10 +47,16 @@ class PolicyConfig:
     prev_action_dim: int = 32
     # One value output per task (AuxDistill), selected by the task id; False: one shared output.
     per_task_value: bool = True
+    # Running normalisation of the state vector (policy/normalization.py): metres, radians and
+    # flags on one scale; the statistics are buffers, saved in checkpoints, used at evaluation.
+    normalize_obs: bool = True
+    obs_clip: float = 10.0
     # Action std: "state" = a head output (Habitat's Gaussian head), "param" = one learned
     # log-std vector per task. Clamped to [min_log_std, max_log_std] (Habitat's bounds).
     std: str = "state"  # "state" | "param"
-    log_std_init: float = 0.0
+    # Initial log-std: one number for every action dimension, or one per dimension (e.g. a low
+    # value on the grasp dimension, so that a stochastic policy can hold an object).
+    log_std_init: float | list[float] = 0.0
     min_log_std: float = -5.0
     max_log_std: float = 2.0
     # Action mean squashed by tanh into the action box [-1, 1] (Habitat's action_activation).
@@ -80,3 +86,16 @@ class PolicyConfig:
             raise ValueError(f"policy.min_log_std {self.min_log_std} must be below max_log_std {self.max_log_std}")
         if self.max_depth <= 0:
             raise ValueError(f"policy.max_depth: must be positive, got {self.max_depth}")
+        if self.obs_clip <= 0:
+            raise ValueError(f"policy.obs_clip: must be positive, got {self.obs_clip}")
+        if isinstance(self.log_std_init, list) and not self.log_std_init:
+            raise ValueError("policy.log_std_init: an empty list (give one number, or one per action dimension)")
+
+    def log_std_vector(self, action_dim: int) -> list[float]:
+        """The initial log-std of each of `action_dim` dimensions."""
+        if isinstance(self.log_std_init, list):
+            if len(self.log_std_init) != action_dim:
+                raise ValueError(f"policy.log_std_init: {len(self.log_std_init)} values for {action_dim} action "
+                                 "dimensions")
+            return [float(v) for v in self.log_std_init]
+        return [float(self.log_std_init)] * action_dim

@@ -15,6 +15,7 @@ from torch import nn
 from torchvision.models import resnet as tv_resnet
 
 from .config import PolicyConfig
+from .normalization import RunningNorm
 
 # Observation keys that are never policy input: the task id enters through the task
 # encoding only (if it were in the state vector, a teacher evaluated under another task id
@@ -83,11 +84,13 @@ class StateEncoder(nn.Module):
         if layout.state_dim == 0:
             raise ValueError("state encoder: the observation space has no state vectors")
         self.layout = layout
+        self.state_norm = RunningNorm(layout.state_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.net = _mlp([layout.state_dim, *cfg.state_mlp])
         self.out_dim = cfg.state_mlp[-1] if cfg.state_mlp else layout.state_dim
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.net(self.layout.state_vector(obs))
+        x = self.layout.state_vector(obs)
+        return self.net(self.state_norm(x) if self.state_norm is not None else x)
 
 
 class ResNetDepthEncoder(nn.Module):
@@ -126,6 +129,8 @@ class ResNetDepthEncoder(nn.Module):
             nn.ReLU(),
         )
         self.out_dim = cfg.visual_dim + layout.state_dim
+        self.state_norm = (RunningNorm(layout.state_dim, cfg.obs_clip)
+                           if cfg.normalize_obs and layout.state_keys else None)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         depth = torch.cat([obs[k].float() for k in self.layout.image_keys], dim=1)
@@ -133,7 +138,8 @@ class ResNetDepthEncoder(nn.Module):
         visual = self.compress(self.trunk(depth))
         if not self.layout.state_keys:
             return visual
-        return torch.cat([visual, self.layout.state_vector(obs)], dim=-1)
+        x = self.layout.state_vector(obs)
+        return torch.cat([visual, self.state_norm(x) if self.state_norm is not None else x], dim=-1)
 
 
 def build_encoder(cfg: PolicyConfig, layout: ObsLayout) -> nn.Module:

@@ -77,6 +77,19 @@ def make_grad_reducer(info: DistInfo):
     return reduce
 
 
+def make_sum_reducer(info: DistInfo):
+    """A function summing a tensor over all ranks (the observation statistics), or None."""
+    if not info.enabled:
+        return None
+
+    def reduce(t: torch.Tensor) -> torch.Tensor:
+        t = t.clone()
+        dist.all_reduce(t)
+        return t
+
+    return reduce
+
+
 def all_gather_objects(obj, info: DistInfo) -> list:
     if not info.enabled:
         return [obj]

@@ -251,9 +251,10 @@ class PPOTrainer:
                                       len(SUBSKILLS), task_ids, self.device,
                                       store_prior_dist=cfg.finetune.method == "rl_kl")
         self.ppo = RecurrentPPO(self.policy, cfg.ppo, cfg.ssd, cfg.finetune, self.total_updates,
-                                dist_utils.make_grad_reducer(info), seed=cfg.seed + info.rank)
+                                dist_utils.make_grad_reducer(info), seed=cfg.seed + info.rank,
+                                stat_reducer=dist_utils.make_sum_reducer(info))
         self.collector = RolloutCollector(env, self.policy, self.storage, cfg.ppo.gammas(task_ids), self.prior,
-                                          cfg.finetune)
+                                          cfg.finetune, scale_rewards=cfg.ppo.scale_rewards)
         active = sorted(set(env.task_index.tolist()))
         all_active = sorted({t for ts in dist_utils.all_gather_objects(active, info) for t in ts})
         self.logger = TrainLogger(cfg.log, TASK_NAMES, all_active, self.total_updates * self.steps_per_update,
@@ -281,7 +282,8 @@ class PPOTrainer:
 
     def _rank_state(self) -> dict:
         env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
-        return {"rng": rng_state(), "env": env_state, "carry": self._carry()}
+        return {"rng": rng_state(), "env": env_state, "carry": self._carry(),
+                "reward_scaler": self.collector.scaler.state_dict()}
 
     def save(self, path: Path, rank_state: dict | None = None) -> None:
         """Checkpoint now; `rank_state` (one process only): the per-rank state taken at the last
@@ -311,6 +313,9 @@ class PPOTrainer:
             self.collector.load_carry_state(to_device(state["carry"], self.device))
         else:
             self.collector.start(seed=self.env_cfg.seed + self.update)
+        self.collector.scaler.load_state_dict(to_device(state["reward_scaler"], self.device))
+        if not restored:  # the episodes restart: their running returns too
+            self.collector.scaler.ret.zero_()
         set_rng_state(state["rng"])
         if self.info.is_main and self.update < self.total_updates:
             print(resume_note(path, self.step, self.update, restored, self.env_cfg.seed + self.update,
