@@ -26,7 +26,9 @@ from .storage import RolloutStorage
 
 
 @dataclass
-class EpisodeRecord:
+class TrainingEpisode:
+    """A finished training episode, for the logs (the evaluator's record is eval.metrics.EpisodeRecord)."""
+
     task: int
     ret: float
     length: int
@@ -81,14 +83,14 @@ class RolloutCollector:
             self.scaler.load_state_dict(state["reward_scaler"])
 
     @torch.no_grad()
-    def collect(self, gae_lambda: float) -> tuple[list[EpisodeRecord], dict[str, float]]:
+    def collect(self, gae_lambda: float) -> tuple[list[TrainingEpisode], dict[str, float]]:
         """Fill the storage with one rollout and compute its GAE(γ, gae_lambda) returns."""
         st, policy, ft = self.storage, self.policy, self.finetune
         if st.step == st.num_steps:  # the previous rollout's last step is where this one starts
             c = st.carry()
             st.set_first(c["obs"], c["hidden"], c["episode_start"], c["prev_action"], c["relevance"])
         use_prev = policy.cfg.prev_action
-        episodes: list[EpisodeRecord] = []
+        episodes: list[TrainingEpisode] = []
         sums = {"reward/env": 0.0}
         if ft.method == "spd":
             sums.update({"spd/r_plus": 0.0, "spd/prior_log_prob": 0.0, "spd/log_prob": 0.0, "spd/reward": 0.0})
@@ -141,7 +143,7 @@ class RolloutCollector:
                 ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
                                      info["episode_success"].cpu())
                 for i in torch.nonzero(done).flatten().tolist():
-                    episodes.append(EpisodeRecord(int(self.task_ids[i]), float(ret[i]), int(length[i]), bool(succ[i])))
+                    episodes.append(TrainingEpisode(int(self.task_ids[i]), float(ret[i]), int(length[i]), bool(succ[i])))
         obs, hidden, starts, prev = st.current()
         last_value = policy.step(obs, hidden, starts, self.task_ids, prev if use_prev else None).value
         st.compute_returns(last_value, self.gamma, gae_lambda)

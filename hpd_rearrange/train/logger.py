@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..algos.rollout import EpisodeRecord
+from ..algos.rollout import TrainingEpisode
 from ..io_utils import atomic_write_bytes, atomic_write_text
 from .config import LogConfig
 
@@ -61,9 +61,9 @@ class TrainLogger:
     def recent_success(self) -> dict[str, float | None]:
         return {self.task_names[t]: (sum(d) / len(d) if d else None) for t, d in self.success.items()}
 
-    def log_update(self, step: int, update: int, episodes: list[EpisodeRecord], metrics: dict[str, float],
+    def log_update(self, step: int, update: int, episodes: list[TrainingEpisode], metrics: dict[str, float],
                    steps_per_s: float) -> None:
-        by_task: dict[int, list[EpisodeRecord]] = {}
+        by_task: dict[int, list[TrainingEpisode]] = {}
         for ep in episodes:
             by_task.setdefault(ep.task, []).append(ep)
             self.success.setdefault(ep.task, deque(maxlen=self.cfg.success_window)).append(float(ep.success))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import torch
 
-from ..algos.rollout import EpisodeRecord, check_finite
+from ..algos.rollout import TrainingEpisode, check_finite
 from ..algos.sac import SAC, ReplayBuffer, SquashedGaussianActor
 from ..config import to_dict
 from ..contract import TASK_NAMES
@@ -107,7 +107,7 @@ class SACTrainer:
         self.update = 0
         self.step = 0
         # The log interval in progress (checkpointed: a run can stop between two logged updates).
-        self.episodes: list[EpisodeRecord] = []
+        self.episodes: list[TrainingEpisode] = []
         self.sums: dict[str, float] = {}
         self.count = 0
         self.resumed_from = resume
@@ -147,7 +147,7 @@ class SACTrainer:
         self.vstep = int(ckpt["vstep"])
         self.logger.load_state_dict(ckpt["logger"])
         pending = ckpt["pending"]
-        self.episodes = [EpisodeRecord(int(t), float(r), int(n), bool(s)) for t, r, n, s in pending["episodes"]]
+        self.episodes = [TrainingEpisode(int(t), float(r), int(n), bool(s)) for t, r, n, s in pending["episodes"]]
         self.sums, self.count = dict(pending["sums"]), int(pending["count"])
         restored = ckpt["env"] is not None and hasattr(self.env, "load_state_dict")
         if restored:
@@ -202,7 +202,7 @@ class SACTrainer:
                         ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
                                              info["episode_success"].cpu())
                         for i in torch.nonzero(done).flatten().tolist():
-                            self.episodes.append(EpisodeRecord(int(env.task_index[i]), float(ret[i]), int(length[i]),
+                            self.episodes.append(TrainingEpisode(int(env.task_index[i]), float(ret[i]), int(length[i]),
                                                                bool(succ[i])))
                     self.buffer.add(obs=self.obs, action=action, reward=reward,
                                     prior_reward=info["prior_reward"].to(self.device, torch.float32),
