@@ -10,6 +10,8 @@ from __future__ import annotations
 
 TASK_NAMES = ("main", "navigate", "pick", "place", "open")  # task id = index
 SUBSKILLS = TASK_NAMES[1:]
+# Step budget of each task's episodes (the main task's is the paper's 1500).
+TASK_HORIZONS = {"main": 1500, "navigate": 500, "pick": 300, "place": 300, "open": 300}
 
 ACTION_DIM = 10  # 7 arm joint deltas, 2 base (forward, yaw rate), 1 grasp
 GRASP_DIM = 9

@@ -45,7 +45,7 @@ def test_acts_with_the_mean_action_and_resets_its_lstm_per_episode(toy_checkpoin
     space = observation_space("state", 128)
     pol = CheckpointPolicy(toy_checkpoint, space, ACTION_SPACE)
     assert pol.algo == "ppo" and checkpoint_env_settings(toy_checkpoint, load_checkpoint(toy_checkpoint)) == {
-        "obs_mode": "state", "camera_size": 128}
+        "obs_mode": "state", "camera_size": 128, "waypoint_obs": False}
     rng = np.random.default_rng(0)
     seq = [env_obs(space, rng) for _ in range(4)]
     pol.reset()
@@ -164,3 +164,13 @@ def test_the_checkpoint_module_owns_the_format_and_builds_the_acting_policy(toy_
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('mani_skill', 'sapien')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_acts_under_the_task_it_is_asked_for(toy_checkpoint):
+    """Sub-skill evaluation: the same checkpoint acts under the pick task's id."""
+    space = observation_space("state", 128)
+    main = CheckpointPolicy(toy_checkpoint, space, ACTION_SPACE)
+    pick = CheckpointPolicy(toy_checkpoint, space, ACTION_SPACE, task="pick")
+    assert int(main.policy.task) == 0 and int(pick.policy.task) == 2
+    obs = env_obs(space, np.random.default_rng(1))
+    assert not np.array_equal(main.act(obs), pick.act(obs))

@@ -92,6 +92,23 @@ def test_random_policy_tiny_run_writes_the_table_and_a_valid_json(root, tmp_path
 
 
 @pytest.mark.sim
+def test_subskill_evaluation_scores_the_oracle_on_pick_start_states(root, tmp_path, capsys):
+    out = tmp_path / "pick"
+    rc = main(["--policy", "oracle", "--task", "pick", "--splits", "easy", "--episodes-limit", "2", "--seeds", "1",
+               "--workers", "0", "--no-progress", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    doc = read_result(out / "results.json")
+    assert doc["name"] == "oracle-pick" and doc["config"]["task"] == "pick" and doc["config"]["horizon"] == 300
+    assert all(e["steps"] <= 300 for e in doc["episodes"])
+    assert doc["summary"]["all"]["success"]["mean"] > 0  # the expert picks from the pick skill's start states
+    assert "horizon" not in " ".join(doc["run"]["reduced"])  # 300 is the pick skill's standard budget
+    assert "sub-skill `pick`" in (out / "results.md").read_text()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--policy", "random", "--task", "fly", "--no-progress"])
+    assert exit_info.value.code == 2
+
+
+@pytest.mark.sim
 def test_oracle_runs_through_its_reset_act_interface(root, tmp_path, capsys):
     pytest.importorskip("hpd_rearrange.oracle.expert")
     out = tmp_path / "out"

@@ -46,7 +46,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs import Actor
 
-from ..contract import ACTION_DIM, GRASP_DIM, GRASP_THRESHOLD, TASK_NAMES, WAYPOINT_KEY
+from ..contract import ACTION_DIM, GRASP_DIM, GRASP_THRESHOLD, TASK_HORIZONS, TASK_NAMES, WAYPOINT_KEY
 from ..episodes.schema import EpisodeSpec
 from ..scenes.builder import build_object, build_structure, joint_frame
 from ..scenes.objects import OBJECT_KINDS
@@ -86,7 +86,7 @@ class TaskEnvBase(FastCpuScene):
     SUPPORTED_OBS_MODES = ("state", "depth")
     SUPPORTED_REWARD_MODES = ("dense", "sparse", "none")
     TASK = "main"
-    HORIZON = 1500
+    HORIZON = TASK_HORIZONS["main"]
     PRIOR_EXCLUDED_TERMS: tuple[str, ...] = ()  # reward terms the prior (easy) task does not have
 
     def __init__(self, *args, episodes: str = "train", difficulty: str | None = None, episode_order: str = "sample",

@@ -84,6 +84,7 @@ import numpy as np
 import sapien
 import torch
 
+from ..contract import TASK_HORIZONS
 from ..scenes.builder import link_open_aabb
 from .base import OPEN_FRACTION, SUCCESS_RADIUS, TaskEnvBase
 from .frames import wrap_angle
@@ -120,7 +121,7 @@ def _lift_potential(s: dict) -> torch.Tensor:
 
 class MainTask(TaskEnvBase):
     TASK = "main"
-    HORIZON = 1500
+    HORIZON = TASK_HORIZONS["main"]
     PRIOR_EXCLUDED_TERMS = ("open_progress", "open_bonus")
 
     def _task_state(self, s):
@@ -195,7 +196,7 @@ def _grid_with(spec, extra_obstacles):
 
 class NavigateTask(SubSkillBase):
     TASK = "navigate"
-    HORIZON = 500
+    HORIZON = TASK_HORIZONS["navigate"]
 
     def _start_base(self, i):
         rng = self._rng(i)
@@ -258,7 +259,7 @@ class NavigateTask(SubSkillBase):
 
 class PickTask(SubSkillBase):
     TASK = "pick"
-    HORIZON = 300
+    HORIZON = TASK_HORIZONS["pick"]
 
     def _opened_obstacles(self, i):
         c = self.ep[i].container
@@ -310,7 +311,7 @@ class PickTask(SubSkillBase):
 
 class PlaceTask(SubSkillBase):
     TASK = "place"
-    HORIZON = 300
+    HORIZON = TASK_HORIZONS["place"]
 
     def _start_base(self, i):
         return self._stand_near(i, self.ep[i].goal.position[:2])
@@ -340,7 +341,7 @@ class PlaceTask(SubSkillBase):
 
 class OpenTask(SubSkillBase):
     TASK = "open"
-    HORIZON = 300
+    HORIZON = TASK_HORIZONS["open"]
 
     def _pick_joint(self, i):
         """The container to open: the episode's (hard), else a drawer or door of the scene."""

@@ -6,11 +6,15 @@ Table III layout plus stage progress, steps of successful episodes and collision
 <out>/results.json (everything, with the checkpoint, split and code hashes). Default out:
 runs/eval/<name>.
 
+--task {navigate,pick,place,open} scores a sub-skill instead: its start states drawn from the same
+episodes (the sub-skill's own budget and success rule), in the same tables.
+
 Quick runs: --splits easy, --episodes-limit K (first K episodes per split), --seeds 1. Such a
 run is labelled "reduced" in its outputs. --max-steps shortens the 1500-step horizon (tests).
 
   python -m hpd_rearrange.eval --policy random
   python -m hpd_rearrange.eval --policy oracle --video 1
+  python -m hpd_rearrange.eval --policy oracle --task pick --seeds 1
   python -m hpd_rearrange.eval --checkpoint runs/ssd_easy/checkpoints/last.pt --name "SSD (Easy)"
   python -m hpd_rearrange.eval --pin-splits      # record the current split files' hashes in eval/splits.json
 
@@ -25,6 +29,7 @@ import os
 import sys
 
 from ..config import ConfigError
+from ..contract import TASK_NAMES
 from ..scenes.spec import SpecError
 from ..train.checkpoint import CheckpointError
 from .splits import EVAL_SPLITS, SplitHashError
@@ -33,6 +38,8 @@ from .splits import EVAL_SPLITS, SplitHashError
 def parse_args(argv: list[str] | None = None):
     p = argparse.ArgumentParser(prog="python -m hpd_rearrange.eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="main", choices=TASK_NAMES,
+                   help="the main task (default) or a sub-skill, from the splits' episodes")
     p.add_argument("--policy", choices=("random", "oracle", "checkpoint"),
                    help="what to evaluate (default: checkpoint when --checkpoint is given)")
     p.add_argument("--checkpoint", help="a training checkpoint (python -m hpd_rearrange.train)")
@@ -72,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
 
     policy = args.policy or ("checkpoint" if args.checkpoint else "random")
     try:
-        cfg = EvalConfig(policy=policy, checkpoint=args.checkpoint, name=args.name, splits=args.splits,
+        cfg = EvalConfig(policy=policy, task=args.task, checkpoint=args.checkpoint, name=args.name, splits=args.splits,
                          seeds=args.seeds, seed_offset=args.seed_offset, episodes_limit=args.episodes_limit,
                          max_steps=args.max_steps, grasp_mode=args.grasp_mode, workers=args.workers,
                          video=args.video, out=args.out, progress=not args.no_progress)

@@ -15,8 +15,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ..contract import TASK_HORIZONS, TASK_NAMES
 from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
-from .report import STANDARD_HORIZON, build_result, oracle_source_sha256, write_result
+from .report import build_result, oracle_source_sha256, write_result
 from .runner import Job, RunSettings, run_jobs
 from .splits import EVAL_SPLITS, check_split, read_pins
 
@@ -24,6 +25,7 @@ from .splits import EVAL_SPLITS, check_split, read_pins
 @dataclass
 class EvalConfig:
     policy: str = "random"  # random | oracle | checkpoint
+    task: str = "main"  # main | navigate | pick | place | open (sub-skills start from the splits' episodes)
     checkpoint: str | None = None  # path of a training checkpoint (policy=checkpoint)
     name: str | None = None  # row name in tables (default: the policy kind, or the checkpoint's run folder)
     splits: list[str] = field(default_factory=lambda: list(EVAL_SPLITS))
@@ -38,6 +40,8 @@ class EvalConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"--task must be one of {TASK_NAMES}, got {self.task!r}")
         if self.policy not in POLICY_KINDS:
             raise ValueError(f"--policy must be one of {POLICY_KINDS}, got {self.policy!r}")
         if self.policy == "checkpoint" and not self.checkpoint:
@@ -64,8 +68,10 @@ class EvalConfig:
             return self.name
         if self.policy == "checkpoint":
             p = Path(self.checkpoint)
-            return p.parent.parent.name if p.parent.name == "checkpoints" and p.parent.parent.name else p.stem
-        return self.policy
+            base = p.parent.parent.name if p.parent.name == "checkpoints" and p.parent.parent.name else p.stem
+        else:
+            base = self.policy
+        return base if self.task == "main" else f"{base}-{self.task}"
 
 
 def _progress_bar(total: int, enabled: bool):
@@ -107,10 +113,11 @@ def record_videos(cfg: EvalConfig, settings: RunSettings, folder: Path) -> list[
     out = []
     seed = cfg.seed_list[0]
     for split in cfg.splits:
-        env = make_env("main", episodes=split, obs_mode="depth", camera_size=settings.camera_size,
-                       grasp_mode=settings.grasp_mode, horizon=settings.horizon, render_mode="rgb_array")
+        env = make_env(cfg.task, episodes=split, obs_mode="depth", camera_size=settings.camera_size,
+                       grasp_mode=settings.grasp_mode, horizon=settings.horizon, render_mode="rgb_array",
+                       waypoint_obs=settings.waypoint_obs)
         try:
-            policy = build_policy(settings.policy, env)
+            policy = build_policy(settings.policy, env, cfg.task)
             n = min(cfg.video, env.unwrapped.num_episodes, cfg.episodes_limit or cfg.video)
             for k in range(n):
                 name = f"{split}_{k:03d}_seed{seed}.mp4"
@@ -129,23 +136,26 @@ def evaluate(cfg: EvalConfig) -> dict:
     name = cfg.row_name()
     out_dir = Path(cfg.out) if cfg.out else Path("runs") / "eval" / name
     # 1. the policy (checkpoint loaded and checked against the env's observation space)
-    obs_mode, camera_size, ckpt_desc = "state", 128, None
+    obs_mode, camera_size, waypoint, ckpt_desc = "state", 128, False, None
     if cfg.policy == "checkpoint":
         from ..envs.gym_env import ACTION_SPACE, observation_space
 
         ckpt, ckpt_desc = describe_checkpoint(cfg.checkpoint)
         env_settings = checkpoint_env_settings(cfg.checkpoint, ckpt)
         obs_mode, camera_size = env_settings["obs_mode"], env_settings["camera_size"]
-        CheckpointPolicy(cfg.checkpoint, observation_space(obs_mode, camera_size), ACTION_SPACE, ckpt=ckpt)
+        waypoint = env_settings["waypoint_obs"]
+        CheckpointPolicy(cfg.checkpoint, observation_space(obs_mode, camera_size, waypoint), ACTION_SPACE, ckpt=ckpt,
+                         task=cfg.task)
     spec = PolicySpec(cfg.policy, cfg.checkpoint, ckpt_desc["sha256"] if ckpt_desc else None)
     # 2. the splits (pinned file hashes, scene hashes)
     pins = read_pins()
     infos = {s: check_split(s, pins) for s in cfg.splits}
     counts = {s: min(infos[s].num_episodes, cfg.episodes_limit or infos[s].num_episodes) for s in cfg.splits}
     seeds = cfg.seed_list
-    horizon = cfg.max_steps or STANDARD_HORIZON
-    settings = RunSettings(spec, obs_mode, camera_size, cfg.grasp_mode, cfg.max_steps,
-                           tuple((s, infos[s].sha256) for s in cfg.splits), torch_threads=1 if cfg.workers else 0)
+    horizon = cfg.max_steps or TASK_HORIZONS[cfg.task]
+    settings = RunSettings(spec, cfg.task, obs_mode, camera_size, cfg.grasp_mode, cfg.max_steps,
+                           tuple((s, infos[s].sha256) for s in cfg.splits), torch_threads=1 if cfg.workers else 0,
+                           waypoint_obs=waypoint)
     # 3. the episodes
     jobs = [Job(s, k, seed) for s in cfg.splits for seed in seeds for k in range(counts[s])]
     bar, update = _progress_bar(len(jobs), cfg.progress)
@@ -164,7 +174,8 @@ def evaluate(cfg: EvalConfig) -> dict:
         split_block = {s: {**infos[s].to_dict(), "evaluated": counts[s]} for s in cfg.splits}
         policy = {"kind": cfg.policy, "checkpoint": ckpt_desc,
                   **({"source_sha256": oracle_source_sha256()} if cfg.policy == "oracle" else {})}
-        config = {"splits": cfg.splits, "seeds": seeds, "episodes_limit": cfg.episodes_limit, "horizon": horizon,
+        config = {"task": cfg.task, "splits": cfg.splits, "seeds": seeds, "episodes_limit": cfg.episodes_limit,
+                  "horizon": horizon, "waypoint_obs": waypoint,
                   "grasp_mode": cfg.grasp_mode, "obs_mode": obs_mode, "camera_size": camera_size,
                   "workers": cfg.workers, "video": cfg.video, "eval_config": asdict(cfg)}
         doc = build_result(name, policy, config, split_block, records, time.perf_counter() - t_start, videos)

@@ -87,19 +87,20 @@ def checkpoint_env_settings(path: Path | str, ckpt: dict) -> dict:
 
 
 class CheckpointPolicy:
-    """A trained checkpoint acting deterministically on the main task (see the module docstring).
+    """A trained checkpoint acting deterministically on `task` (the main task by default; see the
+    module docstring).
 
     Loading, checking and acting are `hpd_rearrange.train.checkpoint.load_acting_policy`'s; this
     adds the check that the file is still the one the evaluation hashed."""
 
     def __init__(self, path: Path | str, obs_space: gym.spaces.Dict, action_space: gym.spaces.Box | None = None,
-                 ckpt: dict | None = None, expected_sha256: str | None = None):
+                 ckpt: dict | None = None, expected_sha256: str | None = None, task: str = "main"):
         self.path = Path(path)
         if expected_sha256 is not None and self.path.is_file() and file_sha256(self.path) != expected_sha256:
             raise CheckpointError(f"{self.path}: the file changed during the evaluation (sha256 differs from "
                                   f"{expected_sha256})")
         action_dim = int(action_space.shape[0]) if action_space is not None else ACTION_DIM
-        self.policy = checkpoint_format.load_acting_policy(self.path, obs_space, action_dim, ckpt)
+        self.policy = checkpoint_format.load_acting_policy(self.path, obs_space, action_dim, ckpt, task=task)
         self.algo = self.policy.algo
         self.step_count = self.policy.step
 
@@ -127,11 +128,11 @@ def describe_checkpoint(path: Path | str) -> tuple[dict, dict]:
     return ckpt, {"path": str(path), "sha256": file_sha256(path), **checkpoint_format.describe(path, ckpt)}
 
 
-def build_policy(spec: PolicySpec, env) -> RandomPolicy | OraclePolicy | CheckpointPolicy:
-    """The policy of `spec` for one evaluation env (an `HPDGymEnv`)."""
+def build_policy(spec: PolicySpec, env, task: str = "main") -> RandomPolicy | OraclePolicy | CheckpointPolicy:
+    """The policy of `spec` for one evaluation env (an `HPDGymEnv` of `task`)."""
     if spec.kind == "random":
         return RandomPolicy()
     if spec.kind == "oracle":
         return OraclePolicy(env)
     return CheckpointPolicy(spec.checkpoint, env.observation_space, env.action_space,
-                            expected_sha256=spec.checkpoint_sha256)
+                            expected_sha256=spec.checkpoint_sha256, task=task)

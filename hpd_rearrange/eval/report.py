@@ -28,13 +28,14 @@ import math
 import subprocess
 from pathlib import Path
 
+from ..contract import TASK_HORIZONS
 from ..io_utils import atomic_write_text
 from .metrics import COUNTS, STAGES, EpisodeRecord, aggregate
 
 RESULT_FORMAT = "hpd_rearrange.eval_result"
 RESULT_VERSION = 1
 STANDARD_SEEDS = 3
-STANDARD_HORIZON = 1500
+STANDARD_HORIZON = TASK_HORIZONS["main"]
 STAGE_LABELS = {"reached_object": "reached", "opened": "opened", "picked": "picked",
                 "reached_goal": "reached goal", "placed": "placed"}
 
@@ -71,7 +72,7 @@ def oracle_source_sha256() -> str:
     return h.hexdigest()
 
 
-def run_kind(splits: list[str], split_info: dict, seeds: list[int], horizon: int) -> dict:
+def run_kind(splits: list[str], split_info: dict, seeds: list[int], horizon: int, task: str = "main") -> dict:
     reduced = []
     for name in ("easy", "hard"):
         if name not in splits:
@@ -81,8 +82,9 @@ def run_kind(splits: list[str], split_info: dict, seeds: list[int], horizon: int
                            "episodes")
     if len(seeds) < STANDARD_SEEDS:
         reduced.append(f"{len(seeds)} seed{'s' if len(seeds) != 1 else ''} (standard: {STANDARD_SEEDS})")
-    if horizon != STANDARD_HORIZON:
-        reduced.append(f"horizon {horizon} steps (standard: {STANDARD_HORIZON})")
+    standard_horizon = TASK_HORIZONS[task]
+    if horizon != standard_horizon:
+        reduced.append(f"horizon {horizon} steps (standard: {standard_horizon})")
     return {"standard": not reduced, "reduced": reduced}
 
 
@@ -98,7 +100,7 @@ def build_result(name: str, policy: dict, config: dict, splits: dict, records: l
         "format": RESULT_FORMAT, "version": RESULT_VERSION, "name": name,
         "created": created or dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "wall_s": round(float(wall_s), 1), "policy": policy, "config": config,
-        "run": run_kind(split_names, splits, seeds, int(config["horizon"])),
+        "run": run_kind(split_names, splits, seeds, int(config["horizon"]), config.get("task", "main")),
         "splits": splits, "code": code_version(),
         "summary": aggregate(records, tuple(split_names), tuple(seeds)),
         "episodes": [r.to_dict() for r in records], "videos": videos or [],
@@ -209,7 +211,11 @@ def to_markdown(doc: dict) -> str:
     cfg, summary = doc["config"], doc["summary"]
     groups = ["all", *cfg["splits"]]
     seeds = cfg["seeds"]
-    lines = [f"# Evaluation: {doc['name']}", ""]
+    task = cfg.get("task", "main")
+    lines = [f"# Evaluation: {doc['name']}" + ("" if task == "main" else f" — sub-skill `{task}`"), ""]
+    if task != "main":
+        lines += [f"Sub-skill **{task}**: its start states drawn from the evaluation splits' episodes, "
+                  f"{TASK_HORIZONS[task]}-step budget, the sub-skill's own success rule.", ""]
     if not doc["run"]["standard"]:
         lines += [f"**Reduced run** ({'; '.join(doc['run']['reduced'])}): not comparable with standard rows.", ""]
     lines += ["Success rate (%) in the layout of the paper's Table III, mean ± std over "

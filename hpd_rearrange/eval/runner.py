@@ -35,12 +35,14 @@ class RunSettings:
     """What every worker needs to build its envs and policy (picklable)."""
 
     policy: PolicySpec
+    task: str = "main"  # the main task or a sub-skill, started from the split's episodes
     obs_mode: str = "state"
     camera_size: int = 128
     grasp_mode: str = "magic"
     horizon: int | None = None  # None: the task's own (1500); smaller only for tests and smoke runs
     split_sha256: tuple[tuple[str, str], ...] = ()  # (split, sha256) the files must still have
     torch_threads: int = 0  # 0: leave torch's default
+    waypoint_obs: bool = False  # the privileged waypoint observation (checkpoints trained with it)
 
 
 class EvalWorkerError(RuntimeError):
@@ -68,9 +70,10 @@ class EpisodeRunner:
             if pinned is not None and file_sha256(split_path(split)) != pinned:
                 raise RuntimeError(f"{split_path(split)}: the split file changed during the evaluation "
                                    f"(sha256 no longer {pinned})")
-            env = make_env("main", episodes=split, obs_mode=s.obs_mode, camera_size=s.camera_size,
-                           grasp_mode=s.grasp_mode, horizon=s.horizon, episode_order="sequential")
-            self._envs[split] = (env, build_policy(s.policy, env))
+            env = make_env(s.task, episodes=split, obs_mode=s.obs_mode, camera_size=s.camera_size,
+                           grasp_mode=s.grasp_mode, horizon=s.horizon, episode_order="sequential",
+                           waypoint_obs=s.waypoint_obs)
+            self._envs[split] = (env, build_policy(s.policy, env, s.task))
         return self._envs[split]
 
     def run(self, job: Job) -> EpisodeRecord:

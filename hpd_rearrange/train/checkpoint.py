@@ -47,7 +47,6 @@ if TYPE_CHECKING:
 FORMAT = "hpd_rearrange.checkpoint"
 VERSION = 2  # 1: pickled numpy RNG state (not loadable as plain data); 2: plain data only
 ALGOS = ("ppo", "sac")
-MAIN_TASK = TASK_NAMES.index("main")
 
 # The fields each algorithm's checkpoint has (checked when a checkpoint is read for a resume).
 PPO_FIELDS = ("architecture", "model", "prior_model", "learner", "step", "update", "world_size", "rank_states",
@@ -219,7 +218,8 @@ def progress(path: Path | str, ckpt: dict) -> tuple[int, int]:
 def env_settings(path: Path | str, ckpt: dict) -> dict:
     """The observation settings the checkpoint was trained with (the evaluation env must match)."""
     env = field(path, ckpt, "config", "env")
-    return {"obs_mode": env.get("obs_mode", "state"), "camera_size": int(env.get("camera_size", 128))}
+    return {"obs_mode": env.get("obs_mode", "state"), "camera_size": int(env.get("camera_size", 128)),
+            "waypoint_obs": bool(env.get("waypoint_obs", False))}
 
 
 def describe(path: Path | str, ckpt: dict) -> dict:
@@ -277,18 +277,18 @@ def _compare(path: Path, what: str, saved: dict, env: dict) -> None:
 
 
 class ActingPolicy:
-    """A checkpoint's policy acting deterministically on the main task.
+    """A checkpoint's policy acting deterministically on one task (the main task by default).
 
-    PPO: the mean of the Gaussian under the main task's id, the LSTM state (and the previous
+    PPO: the mean of the Gaussian under the task's id, the LSTM state (and the previous
     action, when the architecture feeds it back) reset by `reset()`. SAC: tanh of the actor's mean.
     `act(obs)` takes one observation (a dict of arrays) and returns a float32 action in [-1, 1].
     """
 
     def __init__(self, path: Path, algo: str, step: int | None, keys: tuple[str, ...], net=None, actor=None,
-                 layout=None):
+                 layout=None, task: str = "main"):
         self.path, self.algo, self.step, self.keys = path, algo, step, keys
         self.net, self.actor, self.layout = net, actor, layout
-        self.task = torch.tensor([MAIN_TASK])
+        self.task = torch.tensor([TASK_NAMES.index(task)])
         self.reset()
 
     def reset(self) -> None:
@@ -318,7 +318,7 @@ class ActingPolicy:
 
 
 def load_acting_policy(path: Path | str, obs_space: gym.spaces.Dict, action_dim: int = ACTION_DIM,
-                       ckpt: dict | None = None) -> ActingPolicy:
+                       ckpt: dict | None = None, task: str = "main") -> ActingPolicy:
     """The policy of the checkpoint at `path` (or the already loaded `ckpt`), built for an env with
     `obs_space` and `action_dim`. Before any weight is loaded the checkpoint's observation spec,
     action size and task count are compared with the env's; a difference is a CheckpointError
@@ -328,11 +328,16 @@ def load_acting_policy(path: Path | str, obs_space: gym.spaces.Dict, action_dim:
     algo = ckpt.get("algo")
     if algo not in ALGOS:
         raise CheckpointError(f"{path}: field 'algo' is {algo!r}; this evaluator reads 'ppo' and 'sac' checkpoints")
+    if task not in TASK_NAMES:
+        raise ValueError(f"task must be one of {TASK_NAMES}, got {task!r}")
     arch = field(path, ckpt, "architecture")
     step = ckpt.get("step")
     if algo == "ppo":
-        return _acting_ppo(path, ckpt, arch, obs_space, action_dim, step)
-    return _acting_sac(path, ckpt, arch, obs_space, action_dim, step)
+        acting = _acting_ppo(path, ckpt, arch, obs_space, action_dim, step)
+    else:
+        acting = _acting_sac(path, ckpt, arch, obs_space, action_dim, step)
+    acting.task = torch.tensor([TASK_NAMES.index(task)])
+    return acting
 
 
 def _acting_ppo(path: Path, ckpt: dict, arch: dict, obs_space, action_dim: int, step) -> ActingPolicy:
