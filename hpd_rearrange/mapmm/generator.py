@@ -44,6 +44,9 @@ PLACEMENT_CLEARANCE = 0.38
 GRIPPER_RADIUS = 0.07  # the gripper's collision sphere in the generator's path check
 PICK_LIFT = 0.1  # gripper above the desk top at pick / place
 MAX_ATTEMPTS = 400
+APPROACH = 0.3  # pick / place: a pre-pose this far back along the gripper axis, then straight in
+PATH_DESK_CLEARANCE = 0.05  # the gripper's 2-D path stays this far from desks (except the final approach)
+PATH_OBSTACLE_CLEARANCE = 0.1  # ... and this far from obstacle footprints
 
 
 class GenerationError(RuntimeError):
@@ -135,7 +138,9 @@ def _goal_on_desk(rng, name: str, desk: Box, clear: np.ndarray) -> GoalPose | No
         bx, by = ex - REACH * math.cos(yaw), ey - REACH * math.sin(yaw)
         if _clearance_at(clear, bx, by) < PLACEMENT_CLEARANCE:
             continue
-        return GoalPose(name, _pose((ex, ey, desk.height + PICK_LIFT), yaw))
+        z = desk.height + PICK_LIFT
+        pre = (ex - APPROACH * math.cos(yaw), ey - APPROACH * math.sin(yaw), z)
+        return GoalPose(name, _pose((ex, ey, z), yaw), via=(_pose(pre, yaw),))
     return None
 
 
@@ -230,6 +235,11 @@ def _place_via(door: Door, doorway_centre: np.ndarray, into_b: np.ndarray) -> tu
             _pose((*w3, z), yaw_b), _pose((*w4, z), yaw_b))
 
 
+def _after(prev: GoalPose, goal: GoalPose) -> GoalPose:
+    """`goal` reached after `prev` (a pick or place): its path first retreats to prev's pre-pose."""
+    return GoalPose(goal.name, goal.pose, via=(prev.via[-1], *goal.via))
+
+
 def ee_path_points(ep: MapEpisode, step: float = 0.02) -> list[tuple[int, np.ndarray]]:
     """The gripper path as (goal index, (K, 3) sampled points) per straight segment, from the carry
     pose at the robot's start through every via pose and goal pose."""
@@ -245,7 +255,28 @@ def ee_path_points(ep: MapEpisode, step: float = 0.02) -> list[tuple[int, np.nda
     return out
 
 
+def _path_crosses_footprints(ep: MapEpisode) -> bool:
+    """The gripper's 2-D path passes over a desk (other than in a pick/place's final approach) or
+    an obstacle: the base, which trails the gripper, could not follow it."""
+    segs = ee_path_points(ep)
+    for k, (gi, pts) in enumerate(segs):
+        final = k + 1 == len(segs) or segs[k + 1][0] != gi
+        first_after_desk_goal = k > 0 and segs[k - 1][0] != gi and ep.goals[gi - 1].name in ("pick", "place")
+        for b in ep.boxes:
+            if b.kind == "wall":
+                continue
+            margin = PATH_DESK_CLEARANCE if b.kind == "desk" else PATH_OBSTACLE_CLEARANCE
+            if b.kind == "desk" and ((final and ep.goals[gi].name in ("pick", "place")) or first_after_desk_goal):
+                continue
+            d = np.maximum(np.abs(pts[:, :2] - np.asarray(b.center)) - np.asarray(b.half_size), 0.0)
+            if (np.hypot(d[:, 0], d[:, 1]) < margin).any():
+                return True
+    return False
+
+
 def _path_collides(ep: MapEpisode) -> bool:
+    if _path_crosses_footprints(ep):
+        return True
     boxes = np.array([[b.center[0], b.center[1], b.half_size[0], b.half_size[1], b.height] for b in ep.boxes])
     door = ep.door
     names = [g.name for g in ep.goals]
@@ -320,7 +351,8 @@ def _sample(task: str, rng, index: int, seed: int) -> MapEpisode | None:
         n_obs = {"task1": rng.integers(2, 5), "navigate": 0, "avoid": rng.integers(5, 8),
                  "pick": rng.integers(1, 4), "place": rng.integers(1, 4)}[task]
         boxes += _place_obstacles(rng, int(n_obs), room, boxes, keep, "")
-        goals = {"task1": (pick, place), "navigate": (pick,), "avoid": (pick,), "pick": (pick,), "place": (place,)}[task]
+        goals = {"task1": (pick, _after(pick, place)), "navigate": (pick,), "avoid": (pick,), "pick": (pick,),
+                 "place": (place,)}[task]
         start_room = room
     else:  # task2, open: two rooms and a door
         wa, wb, h = rng.uniform(4.5, 6.0), rng.uniform(4.0, 6.0), rng.uniform(5.0, 7.0)
@@ -364,11 +396,11 @@ def _sample(task: str, rng, index: int, seed: int) -> MapEpisode | None:
             place = _goal_on_desk(rng, "place", place_desk, clear)
             if pick is None or place is None:
                 return None
-            place = GoalPose("place", place.pose, via=_place_via(door, centre, into_b))
+            place = GoalPose("place", place.pose, via=(*_place_via(door, centre, into_b), *place.via))
             keep = [(*placement(g)[:2], 0.9) for g in (pick, place)] + door_keep
             boxes += _place_obstacles(rng, int(rng.integers(1, 4)), room_a, boxes, keep, "a_")
             boxes += _place_obstacles(rng, int(rng.integers(1, 3)), room_b, boxes, keep, "b_")
-            goals = (pick, *door_goals, place)
+            goals = (pick, _after(pick, door_goals[0]), door_goals[1], place)
         else:
             boxes += _place_obstacles(rng, int(rng.integers(1, 3)), room_a, boxes, door_keep, "a_")
             goals = tuple(door_goals)

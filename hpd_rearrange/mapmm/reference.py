@@ -1,0 +1,325 @@
+"""The scripted reference: privileged base placement with the same env, motion generator and IK.
+
+It reads the env's privileged state (the gripper plan, the occupancy grid, the door) and outputs
+the same 2-D base command a policy would, so IK failures and base collisions are counted exactly
+as for a learned policy. Every step, per env:
+
+1. Look ahead: the desired gripper pose `lookahead` steps ahead on the motion generator's plan.
+2. Placement: the base pose that holds that gripper pose `REACH` (0.7 m) straight ahead, facing
+   its yaw; if that pose is not clear of obstacles (inflated by the base radius + 0.08 m), the
+   best clear pose on a ring of candidates around the gripper (0.55–0.9 m, ±75°).
+3. Route: if the straight segment from the base to the placement is clear, go there directly;
+   otherwise follow an A* path (8-connected, 0.1 m grid, clearance-weighted cost) on the
+   inflated occupancy map with the door leaf at its current angle, toward a carrot 0.5 m ahead.
+4. Drive: go-to-point (turn toward, then forward; reverse for short moves behind) when far, pose
+   tracking (forward error, lateral error and heading) when near; limits ±0.2 m/s, ±1 rad/s.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import torch
+from scipy import ndimage
+
+from .env import MapMMVecEnv
+from .geometry import quat_to_matrix
+from .motion import MotionGenerator
+from .occupancy import BASE_RADIUS, GRID_RES, rasterize_leaf, static_grid
+from .spec import MapEpisode
+
+REACH = 0.7
+COARSE = 0.1  # m per A* cell
+MARGIN = 0.08  # clearance beyond the base radius the reference keeps
+
+
+class _Plan:
+    def __init__(self, ep: MapEpisode):
+        self.occ = static_grid(ep)  # 0.05 m
+        self.ep = ep
+        self._leaf_angle = None
+        self._clear = None
+        self._coarse = None
+
+    def clearance(self, door_angle: float) -> tuple[np.ndarray, np.ndarray]:
+        """(fine clearance at 0.05 m, coarse clearance at 0.1 m for A*), both conservative (m)."""
+        if self._clear is None or (self.ep.door is not None and abs(door_angle - self._leaf_angle) > 0.03):
+            occ = self.occ
+            if self.ep.door is not None:
+                occ = rasterize_leaf(occ, self.ep.door, door_angle)
+            fine = np.maximum(ndimage.distance_transform_edt(~occ) * GRID_RES - GRID_RES * 0.75, 0.0)
+            h, w = fine.shape[0] // 2, fine.shape[1] // 2
+            self._clear = fine
+            self._coarse = fine[:2 * h, :2 * w].reshape(h, 2, w, 2).min(axis=(1, 3))
+            self._leaf_angle = door_angle
+        return self._clear, self._coarse
+
+
+def _cell(x, y, shape):
+    return min(max(int(y / COARSE), 0), shape[0] - 1), min(max(int(x / COARSE), 0), shape[1] - 1)
+
+
+def astar(clear: np.ndarray, start: tuple[float, float], goal: tuple[float, float], need: float) -> list | None:
+    """8-connected A* on cells with clearance ≥ need; cost = length · (1 + 2·max(0, 0.6 − clearance)).
+    Returns world (x, y) points from start to goal, or None."""
+    shape = clear.shape
+    s, g = _cell(*start, shape), _cell(*goal, shape)
+    ok = clear >= need
+    if not ok[g]:
+        # nearest admissible cell to the goal
+        cand = np.argwhere(ok)
+        if cand.size == 0:
+            return None
+        g = tuple(cand[np.argmin(((cand - np.array(g)) ** 2).sum(1))])
+    ok = ok.copy()
+    ok[s] = True
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0), (-1, -1, 1.414), (-1, 1, 1.414), (1, -1, 1.414), (1, 1, 1.414)]
+    penalty = 1.0 + 2.0 * np.maximum(0.0, 0.6 - clear)
+    openq = [(0.0, 0.0, s)]
+    came = {s: None}
+    cost = {s: 0.0}
+    while openq:
+        _, c, cur = heapq.heappop(openq)
+        if cur == g:
+            break
+        if c > cost.get(cur, math.inf):
+            continue
+        for dy, dx, step in moves:
+            nb = (cur[0] + dy, cur[1] + dx)
+            if not (0 <= nb[0] < shape[0] and 0 <= nb[1] < shape[1]) or not ok[nb]:
+                continue
+            nc = c + step * penalty[nb]
+            if nc < cost.get(nb, math.inf):
+                cost[nb] = nc
+                came[nb] = cur
+                heapq.heappush(openq, (nc + math.hypot(nb[0] - g[0], nb[1] - g[1]), nc, nb))
+    if g not in came:
+        return None
+    path = []
+    cur = g
+    while cur is not None:
+        path.append(((cur[1] + 0.5) * COARSE, (cur[0] + 0.5) * COARSE))
+        cur = came[cur]
+    return path[::-1]
+
+
+def _fine_cell(x, y, shape):
+    return min(max(int(y / GRID_RES), 0), shape[0] - 1), min(max(int(x / GRID_RES), 0), shape[1] - 1)
+
+
+def _segment_clear(clear: np.ndarray, a, b, need: float) -> bool:
+    n = max(2, int(math.hypot(b[0] - a[0], b[1] - a[1]) / GRID_RES) + 1)
+    t = np.linspace(0, 1, n)
+    xs, ys = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
+    iy = np.clip((ys / GRID_RES).astype(int), 0, clear.shape[0] - 1)
+    ix = np.clip((xs / GRID_RES).astype(int), 0, clear.shape[1] - 1)
+    return bool((clear[iy, ix] >= need).all())
+
+
+def _clear_at(clear, x, y):
+    return clear[_fine_cell(x, y, clear.shape)]
+
+
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class ReferencePolicy:
+    def __init__(self, env: MapMMVecEnv, lookahead: int = 12, replan_every: int = 10):
+        self.env = env
+        self.lookahead = lookahead
+        self.replan_every = replan_every
+        self._plans: dict[str, _Plan] = {}
+        n = env.num_envs
+        self._paths: list = [None] * n
+        self._path_target = [None] * n
+        self._age = [0] * n
+        self._ep_ids: list = [None] * n
+
+    def _plan(self, ep: MapEpisode) -> _Plan:
+        p = self._plans.get(ep.episode_id)
+        if p is None:
+            if len(self._plans) > 512:
+                self._plans.clear()
+            p = self._plans[ep.episode_id] = _Plan(ep)
+        return p
+
+    def _lookahead_pose(self) -> torch.Tensor:
+        m = self.env.motion
+        sim = MotionGenerator(m.n, m.waypoints.shape[1], m.speed, m.angular_speed, m.dt)
+        sim.waypoints, sim.goal_of, sim.is_goal, sim.count = m.waypoints, m.goal_of, m.is_goal, m.count
+        sim.cursor, sim.desired = m.cursor.clone(), m.desired.clone()
+        for _ in range(self.lookahead):
+            sim.step()
+        return sim.desired
+
+    def act(self) -> torch.Tensor:
+        env = self.env
+        look = self._lookahead_pose().numpy()
+        base = env.base.numpy()
+        fwd = quat_to_matrix(torch.as_tensor(look[:, 3:7]))[:, :, 0].numpy()
+        desired = env.motion.desired.numpy()
+        motion_dir = look[:, :2] - desired[:, :2]
+        remaining = self._remaining_to_goal().numpy()
+        out = np.zeros((env.num_envs, 2), dtype=np.float32)
+        need = BASE_RADIUS + MARGIN
+        for r in range(env.num_envs):
+            ep = env.episodes[r]
+            if self._ep_ids[r] != ep.episode_id or env.t[r] == 0:
+                self._ep_ids[r] = ep.episode_id
+                self._paths[r] = None
+                self._age[r] = 0
+            plan = self._plan(ep)
+            clear, coarse = plan.clearance(float(env.door_angle[r]))
+            gx, gy = look[r, 0], look[r, 1]
+            gyaw = math.atan2(fwd[r, 1], fwd[r, 0])
+            moving = float(np.hypot(*motion_dir[r])) > 1e-3
+            myaw = math.atan2(motion_dir[r, 1], motion_dir[r, 0]) if moving else None
+            bx, by, bth = base[r]
+            tx, ty, tyaw = self._placement(clear, gx, gy, gyaw, myaw, bth, float(remaining[r]), need)
+            if _segment_clear(clear, (bx, by), (tx, ty), need - 0.03):
+                self._paths[r] = None
+                out[r] = self._track(bx, by, bth, tx, ty, tyaw)
+                continue
+            self._age[r] += 1
+            pt = self._path_target[r]
+            if (self._paths[r] is None or self._age[r] >= self.replan_every
+                    or pt is None or math.hypot(pt[0] - tx, pt[1] - ty) > 0.3):
+                self._paths[r] = astar(coarse, (bx, by), (tx, ty), need - 0.03)
+                self._path_target[r] = (tx, ty)
+                self._age[r] = 0
+            path = self._paths[r]
+            if not path:
+                out[r] = self._track(bx, by, bth, tx, ty, tyaw)
+                continue
+            # carrot: first path point ≥ 0.5 m away (drop points already passed)
+            d = [math.hypot(px - bx, py - by) for px, py in path]
+            k = int(np.argmin(d))
+            path = self._paths[r] = path[k:]
+            carrot = next((p for p in path if math.hypot(p[0] - bx, p[1] - by) >= 0.5), path[-1])
+            out[r] = self._goto(bx, by, bth, carrot[0], carrot[1])
+        return torch.from_numpy(out)
+
+    def _remaining_to_goal(self) -> torch.Tensor:
+        """Path length (m) from the desired pose to the current goal's pose."""
+        m = self.env.motion
+        rows = torch.arange(m.n)
+        goal = m.goal_of[rows, m.cursor]
+        seg = (m.waypoints[:, 1:, :3] - m.waypoints[:, :-1, :3]).norm(dim=-1)
+        k = torch.arange(seg.shape[1]).unsqueeze(0)
+        same = (m.goal_of[:, 1:] == goal.unsqueeze(1))
+        mask = (k >= m.cursor.unsqueeze(1)) & same
+        first = (m.waypoints[rows, m.cursor, :3] - m.desired[:, :3]).norm(dim=-1)
+        return first + (seg * mask).sum(1)
+
+    @staticmethod
+    def _placement(clear, gx, gy, gyaw, myaw, bth, remaining, need):
+        """Best clear base pose holding the look-ahead gripper pose: minimise the gripper's yaw
+        relative to the base (arm comfort), the angle between the base's heading (forward or
+        reverse) and the gripper's motion (a diff drive moves along its heading) — ignored in the
+        last 0.8 m before a goal — and the change from the current heading."""
+        best, best_cost = None, math.inf
+        near_goal = remaining < 0.8 or myaw is None
+        for k in range(24):
+            yb = -math.pi + k * (2 * math.pi / 24)
+            rel = abs(_wrap(gyaw - yb))
+            if rel > 1.3:
+                continue
+            cost = 2.0 * rel + 0.6 * abs(_wrap(yb - bth))
+            if not near_goal:
+                cost += 1.5 * min(abs(_wrap(myaw - yb)), abs(_wrap(myaw - yb - math.pi)))
+            for dist in (REACH, 0.6, 0.8):
+                x, y = gx - dist * math.cos(yb), gy - dist * math.sin(yb)
+                c = cost + 3.0 * abs(dist - REACH)
+                if c < best_cost and _clear_at(clear, x, y) >= need:
+                    best, best_cost = (x, y, yb), c
+        if best is None:
+            return gx - REACH * math.cos(gyaw), gy - REACH * math.sin(gyaw), gyaw
+        return best
+
+    @staticmethod
+    def _goto(bx, by, bth, tx, ty):
+        ang = math.atan2(ty - by, tx - bx)
+        e = (ang - bth + math.pi) % (2 * math.pi) - math.pi
+        w = max(-1.0, min(1.0, 2.5 * e))
+        v = 0.2 * max(0.0, math.cos(e)) ** 2
+        return v / 0.2, w
+
+    @staticmethod
+    def _track(bx, by, bth, tx, ty, tyaw):
+        c, s = math.cos(bth), math.sin(bth)
+        ex, ey = c * (tx - bx) + s * (ty - by), -s * (tx - bx) + c * (ty - by)
+        eth = _wrap(tyaw - bth)
+        dist = math.hypot(ex, ey)
+        if dist > 0.3:
+            ang = math.atan2(ey, ex)
+            # drive forward, or in reverse when the point is behind and the target heading is ours
+            if abs(ang) > math.pi / 2 and abs(eth) < math.pi / 2:
+                back = _wrap(ang - math.pi)
+                return -max(0.0, math.cos(back)) ** 2 * min(1.0, dist / 0.3), max(-1.0, min(1.0, 2.5 * back))
+            v = max(0.0, math.cos(ang)) ** 2 * min(1.0, dist / 0.3)
+            return v, max(-1.0, min(1.0, 2.5 * ang))
+        v = max(-0.2, min(0.2, 1.2 * ex))
+        w = max(-1.0, min(1.0, 2.0 * eth + 3.0 * ey * (1.0 if ex >= 0 else -1.0)))
+        return v / 0.2, w
+
+
+def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | None = None, progress: bool = False,
+                  trace_rows: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
+    """Play every episode once with the reference; returns (episode records, traces by episode index).
+
+    Records: {"episode_id", "ik_failures", "base_collisions", "completed", "length", "return"}.
+    """
+    from .draw import Trace
+    from .env import MapMMConfig
+
+    records: list[dict | None] = [None] * len(episodes)
+    traces: dict[int, Trace] = {}
+    num_envs = min(num_envs or len(episodes), len(episodes))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(episodes), desc=f"reference {main_task}")
+    for start in range(0, len(episodes), num_envs):
+        chunk = episodes[start:start + num_envs]
+        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}), episodes=chunk)
+        env.reset(seed=0)
+        pol = ReferencePolicy(env)
+        live = torch.ones(len(chunk), dtype=torch.bool)
+        for r in range(len(chunk)):
+            if start + r in trace_rows:
+                traces[start + r] = Trace()
+        while live.any():
+            act = pol.act() * live.unsqueeze(1)
+            for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
+                if tr is not None and live[r]:
+                    tr.base.append(env.base[r].tolist())
+                    tr.grip.append(env.achieved_world()[r, :2].tolist())
+            obs, rew, term, trunc, info = env.step(act)
+            done = (term | trunc) & live
+            for r in range(len(chunk)):
+                tr = traces.get(start + r)
+                if tr is not None and live[r]:
+                    fin = info["final_obs"] if bool(done[r]) else obs
+                    tr.ik_failure.append(bool(info["ik_failure"][r]))
+                    tr.base_collision.append(bool(info["base_collision"][r]))
+                    tr.door_angle.append(float(info["door_angle"][r]))
+                    tr.local_maps.append(fin["local_map"][r, 0].numpy().copy())
+            for r in done.nonzero().flatten().tolist():
+                records[start + r] = {"episode_id": chunk[r].episode_id, "ik_failures": int(info["ik_failures"][r]),
+                                      "base_collisions": int(info["base_collisions"][r]),
+                                      "completed": bool(info["success"][r]), "length": int(info["episode_length"][r]),
+                                      "return": round(float(info["episode_return"][r]), 4)}
+                tr = traces.get(start + r)
+                if tr is not None:
+                    tr.success = bool(info["success"][r])
+                if bar is not None:
+                    bar.update(1)
+            live &= ~done
+        env.close()
+    if bar is not None:
+        bar.close()
+    return [r for r in records if r is not None], traces
