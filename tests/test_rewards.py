@@ -93,12 +93,15 @@ def test_waypoint_observation_is_in_the_base_frame_and_follows_the_stage():
     yaw = float(s["base_yaw"][0])
     expect = [np.cos(yaw) * (wx - x) + np.sin(yaw) * (wy - y), -np.sin(yaw) * (wx - x) + np.cos(yaw) * (wy - y), d]
     np.testing.assert_allclose(obs["waypoint"], expect, atol=1e-5)
-    obs, *_ = env.step(_grasp_action(-1.0))  # released: the base heads for the object again
-    s = u._last_state
-    x, y = s["base_xy"][0].tolist()
-    assert obs["waypoint"][2] == pytest.approx(u.target_field(0, "object").waypoint(x, y)[2], abs=1e-5)
-    assert obs["waypoint"][2] != pytest.approx(u.target_field(0, "goal").waypoint(x, y)[2], abs=1e-3)
     env.close()
+    main = make_env("main", episodes="easy", waypoint_obs=True)
+    obs, _ = main.reset(seed=0, options={"episode_index": 3})
+    u = main.unwrapped
+    x, y = u._last_state["base_xy"][0].tolist()
+    # Not holding: the object where it lies (here, apart from the goal).
+    to_object, to_goal = u.target_field(0, "object").waypoint(x, y)[2], u.target_field(0, "goal").waypoint(x, y)[2]
+    assert obs["waypoint"][2] == pytest.approx(to_object, abs=1e-5) and abs(to_object - to_goal) > 0.5
+    main.close()
     nav = make_env("navigate", episodes="easy", waypoint_obs=True)
     obs, _ = nav.reset(seed=3)
     assert obs["waypoint"].shape == (3,) and obs["waypoint"][2] > 0

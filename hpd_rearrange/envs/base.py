@@ -167,7 +167,9 @@ class TaskEnvBase(FastCpuScene):
 
     def geodesic_field(self, spec: SceneSpec, point) -> GeodesicField:
         """Geodesic distances (closed receptacles) to the cells the base can work at `point` from."""
-        key = (spec.scene_id, round(float(point[0]), 3), round(float(point[1]), 3))
+        # Keyed by the grid cell of the point: a resting object keeps its field, a few cm of settling too.
+        res = self.grid(spec).resolution
+        key = (spec.scene_id, round(float(point[0]) / res), round(float(point[1]) / res))
         field = self._field_cache.pop(key, None)
         if field is None:
             grid = self.grid(spec)
@@ -180,16 +182,20 @@ class TaskEnvBase(FastCpuScene):
             self._field_cache.popitem(last=False)
         return field
 
-    def _base_targets(self, i: int) -> dict[str, list[float]]:
-        """The points the base has to reach in this episode: the object's start and the goal."""
-        return {"object": self.obj_start_pos[i].tolist(), "goal": self.goal_pos[i].tolist()}
+    def _target_point(self, i: int, name: str) -> list[float]:
+        """Where env i's base target `name` is now: the object where it lies, or the goal."""
+        if name == "object":
+            return self.target.pose.p[i].tolist()
+        if name == "goal":
+            return self.goal_pos[i].tolist()
+        raise KeyError(f"{self.TASK} task has no base target {name!r}")
 
     def target_field(self, i: int, name: str) -> GeodesicField:
         """The geodesic field of env i's base target `name` (built on first use, then cached)."""
-        return self.geodesic_field(self.spec[i], self._targets[i][name])
+        return self.geodesic_field(self.spec[i], self._target_point(i, name))
 
     def _current_base_target(self, s: dict) -> list[str]:
-        """Per env, which of `_base_targets` the base heads for now: the goal while the target is
+        """Per env, which base target (`_target_point`) the base heads for now: the goal while the target is
         held, else the object."""
         return ["goal" if h else "object" for h in s["holding_target"].tolist()]
 
@@ -321,10 +327,6 @@ class TaskEnvBase(FastCpuScene):
             self.agent.robot.set_qvel(self.agent.robot.get_qvel() * 0)
             self._reset_trackers(env_idx)
             self._task_initialize(env_idx)
-            if not hasattr(self, "_targets") or len(self._targets) != self.num_envs:
-                self._targets = [None] * self.num_envs
-            for i in env_idx.tolist():
-                self._targets[i] = self._base_targets(i)
         # The start state is final: the first observation's renders run while ManiSkill resets the
         # controllers and computes the info (nothing moves in between).
         self._begin_render()

@@ -4,21 +4,30 @@ All share the observation and action spaces (`base.py`, `robot.py`) and the epis
 in start state, reward and success. Distance changes are clipped to ±`MAX_DELTA` per step, so every
 reward below is bounded (|r| ≤ 13 per step for the main task).
 
+No loop farms reward. The *kind* column says why: **P** a potential difference Φ(s') − Φ(s) (a
+closed loop of states earns nothing; "within a stage" means the term is paid only while the stage —
+holding or not — is the same at both ends of the step, so a stage change pays nothing), **1** paid at
+most once per episode, **−** a penalty, **T** paid when the episode ends, **c** a per-step cost.
+
 **Main task** `HPDRearrange-v0` — start: the episode's robot start, arm at rest, every container
 closed. Success: the target within 15 cm of its goal and not held (ends the episode). Budget 1500.
 
-| term | value | when |
-|---|---|---|
-| approach | 1 × decrease of gripper→object distance | not holding the target (this step and the last) |
-| carry | 1 × decrease of object→goal distance | holding the target |
-| pick | +1 | the first time in the episode the target is held |
-| drop | −1 | the target is released more than 15 cm from its goal |
-| place | +1 | success |
-| success | +10 | success |
-| open_progress | 2 × increase of the container's open fraction | hard episodes, until it is opened |
-| open_bonus | +1 | hard episodes, the first time the container is open |
-| collision | −0.01 | a step in which the base or the arm touches the scene |
-| slack | −0.005 | every step |
+| term | value | when | kind |
+|---|---|---|---|
+| approach | 1 × decrease of (geodesic base→object distance + gripper→object distance), the object where it lies | not holding the target | P within a stage |
+| carry | 1 × decrease of (geodesic base→goal distance + object→goal distance) | holding the target | P within a stage |
+| pick | +1 | the first time in the episode the target is held | 1 |
+| drop | −1 | the target is released more than 15 cm from its goal | − |
+| place | +1 | success | T |
+| success | +10 | success | T |
+| open_progress | 2 × increase of the container's open fraction | hard episodes, until it is opened | P |
+| open_bonus | +1 | hard episodes, the first time the container is open | 1 |
+| collision | −0.01 | a step in which the base or the arm touches the scene | c |
+| slack | −0.005 | every step | c |
+
+The geodesic distances are to the free cells from which the base can reach the point
+(`navigation.standing_cells`, 0.95 m), along the apartment's grid (walls, closed furniture):
+straight-line distances pulled the base into walls between rooms.
 
 SPD's prior reward R (`info["prior_reward"]`) is this reward without `open_progress` and
 `open_bonus`: the terms an easy-episode policy never met. On easy episodes R equals the reward; on
@@ -29,51 +38,55 @@ robot start or another free cell of the same connected free space), holding the 
 the starts. Target: the goal if holding, else the object's start. Success: the base centre within
 `STANDING_REACH` (0.95 m) of the target, horizontally, and facing it within 0.5 rad. Budget 500.
 
-| term | value | when |
-|---|---|---|
-| progress | 1 × decrease of the geodesic (grid) distance to a standing cell | always |
-| heading | 0.5 × increase of cos(heading error) | within 1.5 m |
-| success | +10 | success |
-| collision, slack | −0.01, −0.005 | as above |
+| term | value | when | kind |
+|---|---|---|---|
+| progress | 1 × decrease of the geodesic (grid) distance to a standing cell | always | P |
+| heading | change of Φ = 0.5 × cos(heading error) within 1.5 m of the target, 0 beyond | always | P |
+| success | +10 | success | T |
+| collision, slack | −0.01, −0.005 | as above | c |
 
 **pick** `HPDPick-v0` — start: base on a free cell within 0.95 m of the target facing it (±0.25
-rad; 1.2 or 1.5 m if an opened drawer or door leaves no closer cell), arm at rest; in hard episodes the container is already fully open. Success: holding the
-target lifted ≥ 5 cm above its start height. Budget 300.
+rad; 1.2 or 1.5 m if an opened drawer or door leaves no closer cell), arm at rest; in hard episodes
+the container is already fully open. Success: holding the target lifted ≥ 5 cm above its start
+height. Budget 300.
 
-| term | value | when |
-|---|---|---|
-| approach | 2 × decrease of gripper→object distance | not holding the target |
-| grasp | +2 | the target is grasped |
-| lift | 2 × increase of the object's height, up to the 5 cm target | holding the target |
-| wrong_grasp | −1 | another object is grasped |
-| drop | −2 | the target is released |
-| success | +10 | success |
-| collision, slack | −0.01, −0.005 | as above |
+| term | value | when | kind |
+|---|---|---|---|
+| approach | 2 × decrease of gripper→object distance | not holding the target | P within a stage |
+| grasp | +2 | the first time in the episode the target is grasped | 1 |
+| lift | change of Φ = 2 × the height gain (0 to 5 cm) while held, 0 when not held | always | P |
+| wrong_grasp | −1 | another object is grasped | − |
+| drop | −2 | the target is released | − |
+| success | +10 | success | T |
+| collision, slack | −0.01, −0.005 | as above | c |
 
 **place** `HPDPlace-v0` — start: base on a free cell within 0.95 m of the goal facing it, the
 target held in the gripper. Success: the target within 15 cm of the goal, released. Failure (ends
 the episode): released farther away. Budget 300.
 
-| term | value | when |
-|---|---|---|
-| carry | 2 × decrease of object→goal distance | holding the target |
-| place | +5 | success |
-| drop | −2 | failure |
-| success | +10 | success |
-| collision, slack | −0.01, −0.005 | as above |
+| term | value | when | kind |
+|---|---|---|---|
+| carry | 2 × decrease of object→goal distance | holding the target | P (the episode ends on release) |
+| place | +5 | success | T |
+| drop | −2 | failure | T |
+| success | +10 | success | T |
+| collision, slack | −0.01, −0.005 | as above | c |
 
 **open** `HPDOpen-v0` — start: base on a free cell within 0.95 m of a closed drawer's or the
 fridge door's handle, facing it; the container is the episode's in hard episodes, otherwise a
 drawer or fridge of the same scene. Success: the joint past 0.9 (drawer) / 0.75 (fridge door) of
 its range (ManiSkill-HAB's thresholds). Budget 300.
 
-| term | value | when |
-|---|---|---|
-| approach | 1 × decrease of gripper→handle distance | not holding the handle |
-| handle | +2 | the handle is grasped |
-| open_progress | 10 × increase of the open fraction | always |
-| success | +10 | success |
-| collision, slack | −0.01, −0.005 | as above |
+| term | value | when | kind |
+|---|---|---|---|
+| approach | 1 × decrease of gripper→handle distance | not holding the handle | P within a stage |
+| handle | +2 | the first time in the episode the handle is grasped | 1 |
+| open_progress | 10 × increase of the open fraction | always | P |
+| success | +10 | success | T |
+| collision, slack | −0.01, −0.005 | as above | c |
+
+The privileged `waypoint` observation (`waypoint_obs=True`) heads for the object's standing cells
+(not holding the target) or the goal's (holding it); the open skill's, for the handle's.
 """
 
 from __future__ import annotations
@@ -367,8 +380,10 @@ class OpenTask(SubSkillBase):
             self._container[i] = self._joint_info(i, *self._open_choice[i])
             self._handle_paid[i] = False
 
-    def _base_targets(self, i):
-        return {"handle": self._container[i]["handle"].tolist()}
+    def _target_point(self, i, name):
+        if name == "handle":
+            return self._container[i]["handle"].tolist()
+        return super()._target_point(i, name)
 
     def _current_base_target(self, s):
         return ["handle"] * self.num_envs

@@ -1,0 +1,6 @@
+# open alone, recurrent PPO, state mode (see skill_state.yaml).
+base: skill_state.yaml
+env:
+  tasks: {open: 8}
+log:
+  run_dir: runs/skill_open_state

@@ -1,0 +1,6 @@
+# place alone, recurrent PPO, state mode (see skill_state.yaml).
+base: skill_state.yaml
+env:
+  tasks: {place: 8}
+log:
+  run_dir: runs/skill_place_state
