@@ -4,10 +4,11 @@ pure-torch (CPU) multi-task vector env, with the contract of `hpd_rearrange.toy_
 The policy drives only Fetch's base: action (N, 2) in [-1, 1] = (forward velocity, yaw rate),
 scaled by `base_speed` (0.2 m/s) and `base_yaw_rate` (1.0 rad/s), N²M²'s diff-drive ranges; the
 base pose is integrated over `dt` = 0.1 s. Each step the end-effector motion generator
-(`motion.py`) moves the desired gripper pose toward the current goal, and the batched IK
+(`motion.py`) moves the desired gripper pose toward the current goal (after a head start of
+`head_start_steps` = 20 steps in which it waits, as N²M²'s planner does; the length is ours), and the batched IK
 (`kinematics.py`) solves the arm for it from the current joints. IK failure (N²M²): no solution
-within 0.1 m / 1 − ⟨q1,q2⟩² ≤ 0.05, or a solution whose arm spheres intersect a wall, desk,
-obstacle box or the door leaf; the arm then keeps its previous joints and the failure is counted.
+within 0.1 m / 1 − ⟨q1,q2⟩² ≤ 0.05, or a solution whose arm spheres intersect a wall, desk or
+obstacle box (not the door leaf, whose handle the gripper holds); the arm then keeps its previous joints and the failure is counted.
 A base collision is a step in which the footprint disc (radius 0.3 m, sampled at the 0.05 m
 grid's spacing) covers an occupied cell of the episode's occupancy grid, or comes within
 half the leaf's thickness of the door leaf; the base is not stopped (N²M²: nothing blocks it).
@@ -69,6 +70,7 @@ class MapMMConfig:
     ee_speed: float = 0.1
     ee_angular_speed: float = 0.3
     ik_iters: int = 8
+    head_start_steps: int = 20  # N²M²'s head start: the desired gripper pose waits this long at the start
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
@@ -86,6 +88,8 @@ class MapMMConfig:
         for name in ("dt", "base_speed", "base_yaw_rate", "ee_speed", "ee_angular_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"mapmm.{name}: must be > 0, got {getattr(self, name)}")
+        if self.head_start_steps < 0:
+            raise ValueError(f"mapmm.head_start_steps: must be ≥ 0, got {self.head_start_steps}")
         if self.ik_iters < 1 or self.episode_pool < 1:
             raise ValueError("mapmm.ik_iters and mapmm.episode_pool must be ≥ 1")
 
@@ -249,7 +253,7 @@ class MapMMVecEnv:
             self.goal_count[r] = k
             self.base[r] = p.start
             self.q[r] = self.q_carry
-            steps = self.cfg.max_episode_steps or int(math.ceil(p.path_length / (self.cfg.ee_speed * self.cfg.dt))) + 300
+            steps = self.cfg.max_episode_steps or int(math.ceil(p.path_length / (self.cfg.ee_speed * self.cfg.dt))) + 300 + self.cfg.head_start_steps
             self.horizon[r] = steps
         self.goal_index[rows] = 0
         self.door_angle[rows] = 0.0
@@ -308,7 +312,7 @@ class MapMMVecEnv:
                                  wrap_angle(self.base[:, 2] + w * cfg.dt)], dim=1)
         # 2. End-effector motion generator.
         goal_before = self.goal_index.clone()
-        self.motion.step()
+        self.motion.step(active=self.t >= cfg.head_start_steps)
         desired_b = world_to_base(self.base, self.motion.desired)
         # 3. IK from the current joints; reject solutions in collision.
         q_new, _, _, ok = self.arm.solve(desired_b[:, :3], desired_b[:, 3:], self.q, iters=cfg.ik_iters)
@@ -382,13 +386,9 @@ class MapMMVecEnv:
         dxy = d.clamp_min(0.0)
         dz = (pts[:, :, None, 2] - b[:, None, :, 4]).clamp_min(0.0)
         dist = (dxy.square().sum(-1) + dz.square()).sqrt()  # (N, S, K)
-        hit = (dist < rad[None, :, None]).any(-1).any(-1)
-        if self.has_door.any():
-            seg = self._leaf_segments()
-            dl = _point_segment_distance(pts[..., 0], pts[..., 1], seg)
-            below = pts[..., 2] < 2.0
-            hit |= self.has_door & ((dl < rad[None] + self.door[:, 3:4] / 2) & below).any(-1)
-        return hit
+        # The door leaf is not an obstacle box: the gripper holds its handle, and the leaf is
+        # checked against the base and drawn into the map only.
+        return (dist < rad[None, :, None]).any(-1).any(-1)
 
     def _leaf_segments(self) -> torch.Tensor:
         d = self.door

@@ -11,7 +11,7 @@ both on ManiSkill's Fetch URDF through pytorch_kinematics.
   desired one, or its rotation error 1 − ⟨q1, q2⟩² exceeds `IK_ROT_TOL` = 0.05. An approximate
   solution inside both tolerances is accepted (N²M² accepts the slack too and penalises the miss
   in the reward). The environment additionally rejects a solution whose arm links intersect an
-  obstacle box (see `arm_collision_points`), as a collision-aware IK would.
+  obstacle box (walls, desks, obstacles; see `arm_collision_points`), as a collision-aware IK would.
 """
 
 from __future__ import annotations

@@ -1,0 +1,208 @@
+"""`python -m hpd_rearrange.mapmm {generate,stats,reference,draw,bench}` — the map-based system.
+
+  generate --task {task1,task2} [--num 100] [--seed S] [--out PATH] [--pin]
+      Generate an evaluation set (default: the shipped one, eval/mapmm/episodes/<task>.json.gz,
+      seeds 1001 / 1002, distinct from training's). --pin records the SHA-256 of both shipped sets
+      in eval/mapmm/pins.json (loading then checks it).
+  stats {task1,task2,PATH}
+      Counts of rooms, boxes by kind, goals, gripper path lengths.
+  reference [--task task1 task2] [--num N] [--out-dir eval/mapmm] [--envs K]
+      Run the scripted reference (reference.py) on the pinned evaluation sets; writes
+      reference.json (per-episode records + metrics) and reference.md (Table I layout).
+  draw {task1,task2,PATH} --out DIR [--index K] [--rollout] [--mp4]
+      <episode>_map.png (top-down), <episode>_local.png (the 30 × 30 map at the start);
+      --rollout plays the reference and draws its base path and failures; --mp4 also writes a video.
+  bench [--envs 32 64 128 256] [--steps 200] [--task task1] [--threads 1]
+      Env steps/s of MapMMVecEnv in one process with uniform random actions.
+
+Bad arguments or input files: one line `error: ...` on stderr, exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..io_utils import CliParser, atomic_write_text, cli_error, non_negative_int, output_dir, output_file, positive_int
+from ..scenes.spec import SpecError
+from .spec import EVAL_SEEDS, MAIN_TASKS, MapDataset, eval_dir, eval_set_path, load_dataset, load_eval_set
+
+
+def _load(arg: str) -> MapDataset:
+    return load_eval_set(arg) if arg in MAIN_TASKS else load_dataset(arg)
+
+
+def _cmd_generate(args) -> int:
+    from .generator import generate_dataset
+    from .spec import save_dataset, write_pins
+
+    seed = EVAL_SEEDS[args.task] if args.seed is None else args.seed
+    if args.seed is not None and args.seed in (0,):
+        return cli_error("generate: seed 0 is the training episodes' seed; evaluation sets use other seeds")
+    out = args.out or eval_set_path(args.task)
+    ds = generate_dataset(args.task, args.num, seed)
+    save_dataset(ds, out)
+    print(f"wrote {len(ds.episodes)} {args.task} episodes (seed {seed}) to {out}")
+    if args.pin:
+        sets = write_pins()
+        print(json.dumps(sets, indent=1))
+    return 0
+
+
+def _cmd_stats(args) -> int:
+    import numpy as np
+
+    from .generator import ee_path_points
+
+    ds = _load(args.source)
+    kinds: dict[str, list[int]] = {}
+    lengths = []
+    for ep in ds.episodes:
+        for k in ("wall", "desk", "obstacle"):
+            kinds.setdefault(k, []).append(sum(b.kind == k for b in ep.boxes))
+        lengths.append(sum(float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for _, p in ee_path_points(ep)))
+    print(f"{args.source}: {len(ds.episodes)} {ds.task} episodes, seed {ds.seed}")
+    for k, v in kinds.items():
+        print(f"  {k}s per episode: mean {np.mean(v):.2f}, min {min(v)}, max {max(v)}")
+    print(f"  goals per episode: {sorted({len(e.goals) for e in ds.episodes})}; door: {sum(e.door is not None for e in ds.episodes)}")
+    print(f"  gripper path length (m): mean {np.mean(lengths):.2f}, min {min(lengths):.2f}, max {max(lengths):.2f} "
+          f"(≈ {np.mean(lengths) / 0.01:.0f} steps at 0.1 m/s)")
+    return 0
+
+
+def _cmd_reference(args) -> int:
+    import torch
+
+    from .metrics import episode_metrics, summarize_runs, table_markdown
+    from .reference import run_reference
+
+    torch.set_num_threads(args.threads)
+    out = args.out_dir or eval_dir()
+    results, table = {}, {}
+    for task in args.task:
+        ds = load_eval_set(task)
+        eps = ds.episodes[:args.num] if args.num else ds.episodes
+        t0 = time.time()
+        recs, _ = run_reference(eps, task, num_envs=args.envs, progress=True)
+        m = episode_metrics(recs)
+        results[task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs,
+                         "set": str(eval_set_path(task).relative_to(eval_dir().parents[1]))}
+        table[task] = summarize_runs([recs])
+        print(f"{task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%  "
+              f"({m['episodes']} episodes, {time.time() - t0:.0f} s)")
+    md = ("# Map-based system: scripted reference on the evaluation sets\n\n"
+          "Privileged base placement (A* on the occupancy map) with the env's own motion generator and IK "
+          "(`python -m hpd_rearrange.mapmm reference`). The reference and the env are deterministic, so a run "
+          "is the same for every seed: one run, std 0.\n\n" + table_markdown({"Scripted reference (A*)": table}))
+    atomic_write_text(Path(out) / "reference.json", json.dumps(results, indent=1) + "\n")
+    atomic_write_text(Path(out) / "reference.md", md)
+    print(md)
+    return 0
+
+
+def _cmd_draw(args) -> int:
+    import torch
+
+    from .draw import episode_png, local_map_png, rollout_mp4
+    from .env import MapMMConfig, MapMMVecEnv
+    from .reference import run_reference
+
+    ds = _load(args.source)
+    if args.index >= len(ds.episodes):
+        return cli_error(f"draw: --index {args.index} is out of range ({len(ds.episodes)} episodes)")
+    ep = ds.episodes[args.index]
+    out = Path(args.out)
+    env = MapMMVecEnv(MapMMConfig(main_task=ds.task, tasks={"main": 1}), episodes=[ep])
+    obs = env.reset(seed=0)
+    local_map_png(obs["local_map"][0, 0].numpy(), out / f"{ep.episode_id}_local.png",
+                  f"{ep.episode_id}: local map at the start")
+    trace = None
+    if args.rollout or args.mp4:
+        torch.set_num_threads(1)
+        recs, traces = run_reference([ep], ds.task, trace_rows=(0,))
+        trace = traces[0]
+        print(json.dumps(recs[0]))
+    episode_png(ep, out / f"{ep.episode_id}_map.png", trace)
+    if args.mp4:
+        n = rollout_mp4(ep, trace, out / f"{ep.episode_id}_rollout.mp4")
+        print(f"wrote {out / f'{ep.episode_id}_rollout.mp4'} ({n} frames)")
+    print(f"wrote {out / f'{ep.episode_id}_map.png'} and {out / f'{ep.episode_id}_local.png'}")
+    return 0
+
+
+def bench(envs=(32, 64, 128, 256), steps: int = 200, task: str = "task1", warmup: int = 20, seed: int = 0) -> list[dict]:
+    """Env steps/s of MapMMVecEnv (main rows of `task`, uniform random actions) in this process."""
+    import torch
+
+    from .env import MapMMConfig, MapMMVecEnv
+
+    rows = []
+    for n in envs:
+        env = MapMMVecEnv(MapMMConfig(main_task=task, tasks={"main": n}, seed=seed))
+        env.reset(seed=seed)
+        g = torch.Generator().manual_seed(seed)
+        for _ in range(warmup):
+            env.step(torch.rand(n, 2, generator=g) * 2 - 1)
+        resets = 0
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, term, trunc, _ = env.step(torch.rand(n, 2, generator=g) * 2 - 1)
+            resets += int((term | trunc).sum())
+        dt = time.perf_counter() - t0
+        rows.append({"num_envs": n, "steps": steps * n, "seconds": round(dt, 3), "env_steps_per_s": round(steps * n / dt, 1),
+                     "resets": resets, "task": task})
+    return rows
+
+
+def _cmd_bench(args) -> int:
+    import torch
+
+    torch.set_num_threads(args.threads)
+    rows = bench(tuple(args.envs), args.steps, args.task)
+    print(f"MapMMVecEnv ({args.task}, random actions, {args.threads} torch thread(s)):")
+    for r in rows:
+        print(f"  {r['num_envs']:4d} envs: {r['env_steps_per_s']:8.0f} env steps/s  ({r['resets']} auto-resets in "
+              f"{r['steps']} steps)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = CliParser(prog="python -m hpd_rearrange.mapmm", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("generate", help="generate an evaluation set")
+    g.add_argument("--task", choices=MAIN_TASKS, required=True)
+    g.add_argument("--num", type=positive_int, default=100)
+    g.add_argument("--seed", type=non_negative_int, default=None)
+    g.add_argument("--out", type=output_file, default=None)
+    g.add_argument("--pin", action="store_true")
+    s = sub.add_parser("stats", help="statistics of an episode set")
+    s.add_argument("source")
+    r = sub.add_parser("reference", help="run the scripted reference on the evaluation sets")
+    r.add_argument("--task", nargs="+", choices=MAIN_TASKS, default=list(MAIN_TASKS))
+    r.add_argument("--num", type=positive_int, default=None)
+    r.add_argument("--envs", type=positive_int, default=50)
+    r.add_argument("--out-dir", type=output_dir, default=None)
+    r.add_argument("--threads", type=positive_int, default=1)
+    d = sub.add_parser("draw", help="pictures of an episode")
+    d.add_argument("source")
+    d.add_argument("--out", type=output_dir, required=True)
+    d.add_argument("--index", type=non_negative_int, default=0)
+    d.add_argument("--rollout", action="store_true")
+    d.add_argument("--mp4", action="store_true")
+    b = sub.add_parser("bench", help="env steps/s")
+    b.add_argument("--envs", type=positive_int, nargs="+", default=[32, 64, 128, 256])
+    b.add_argument("--steps", type=positive_int, default=200)
+    b.add_argument("--task", choices=MAIN_TASKS, default="task1")
+    b.add_argument("--threads", type=positive_int, default=1)
+    args = p.parse_args(argv)
+    try:
+        return {"generate": _cmd_generate, "stats": _cmd_stats, "reference": _cmd_reference, "draw": _cmd_draw,
+                "bench": _cmd_bench}[args.cmd](args)
+    except (SpecError, ValueError) as e:
+        return cli_error(e)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
