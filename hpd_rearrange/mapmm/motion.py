@@ -5,9 +5,12 @@ the goal pose itself (door opening: the handle's arc as a sequence of poses; see
 Every step the *desired* gripper pose moves from its previous value (not from the achieved one,
 as in N²M²) toward the current waypoint: the position by at most `speed·dt` (0.1 m/s × 0.1 s),
 the orientation by slerp so that it arrives together with the position, capped at
-`angular_speed·dt` (0.3 rad/s). A via waypoint, once reached, hands over to the next one within
-the same step's budget left over is not carried (a few mm of slack per waypoint). At a goal's
-last waypoint the desired pose waits until the environment declares the goal reached (`advance`).
+`angular_speed·dt` (0.3 rad/s). A via waypoint, once reached, hands over to the next one; the
+step's unused length is not carried over (at most one step's length lost per waypoint). At a
+goal's last waypoint the desired pose waits until the environment declares the goal reached
+(`advance`). N²M²'s linear planner slerps by the fraction of the distance covered; here the
+rotation is proportional to the step's share of the remaining distance, which is the same path
+for a straight segment, and is also capped by the angular speed (the brief's bounded speeds).
 """
 
 from __future__ import annotations
