@@ -450,8 +450,11 @@ class MapMMVecEnv:
         def rot(v):
             return torch.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], dim=1)
 
-        leaf = torch.where(self.has_door.unsqueeze(1), self._leaf_segments(), torch.full((self.num_envs, 4), 1e4))
-        local = self.mapper(self.free, self.base, leaf, self.door[:, 3] / 2)
+        if self.has_door.any():
+            leaf = torch.where(self.has_door.unsqueeze(1), self._leaf_segments(), torch.full((self.num_envs, 4), 1e4))
+            local = self.mapper(self.free, self.base, leaf, self.door[:, 3] / 2)
+        else:
+            local = self.mapper(self.free, self.base)
         return {
             "joints": self.arm.normalized_joints(self.q),
             "prev_action": self.prev_action.clone(),
