@@ -9,6 +9,7 @@ its peak RSS is its own and a first-frame shader compilation (~3.5 s) never land
 | floor | the raw floor: on the scene of the `ours` env, 5 physics substeps + `update_render` + both cameras' `take_picture` / `get_picture` straight through SAPIEN, no Python of ours or ManiSkill's |
 | ours | `HPDRearrange-v0`, `depth` mode, both cameras 128×128 (`make_env`) |
 | ours-state | the same task in `state` mode (no cameras) |
+| learner-env, -ours, -sb3 | the `make train` setting (state mode, 6 instances, one process): the vector env alone; our recurrent PPO loop, with the env's share of its wall time; sb3-contrib's RecurrentPPO on the same env (`bench_learner.py`) |
 | vec-<mode>-1w, -2w, -2w-balanced | the multi-task vector env (default task mix, 6 instances) with 1 worker process, with 2 (slots dealt round-robin), and with 2 whose slots are dealt by `balanced_slots` on the step times measured in the 1-worker warm-up; the three alternate in rounds in one process (`--only vec-state` / `vec-depth`) |
 
 `ours` and `floor` share one process and alternate in rounds, so that a change of machine load
@@ -48,10 +49,12 @@ from .io_utils import atomic_write_text
 DEFAULT_STEPS = 300
 VECTOR_STEP_FRACTION = 0.4  # vector rows: 0.4 · steps vector steps of 6 instances (the noisiest rows)
 ROUNDS = 5  # ours/floor alternate in this many rounds
-ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity")  # vec-<mode>: three rows, see run_vector
+ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity", "learner")  # vec-<mode>, learner: three rows each
 PHYSICS_SUBSTEPS = 5  # 100 Hz physics / 20 Hz control
 FIDELITY_TOLERANCE = 0.02  # metres
-GOALS = {"speedup_vs_stock": 7.0, "time_vs_floor": 1.5, "vec_2w_vs_1w": 1.7, "fidelity_fraction": 0.95}
+GOALS = {"speedup_vs_stock": 7.0, "time_vs_floor": 1.5, "vec_2w_vs_1w": 1.7, "fidelity_fraction": 0.95,
+         "learner_overhead_share": 0.30, "train_speed_vs_sb3": 1.5}
+AT_MOST = ("time_vs_floor", "learner_overhead_share")  # goals met at or below their target
 
 
 def _peak_rss_mb(pid: int | None = None) -> float:
@@ -442,6 +445,10 @@ def _child(row: str, steps: int, out_dir: Path) -> list[dict]:
         return run_vector(row.split("-")[1], max(2 * ROUNDS, int(steps * VECTOR_STEP_FRACTION)))
     if row == "fidelity":
         return [dict(row="fidelity", **run_fidelity(steps, out_dir))]
+    if row == "learner":
+        from .bench_learner import run_learner
+
+        return run_learner(max(2, steps // 100))
     raise ValueError(f"unknown benchmark row {row!r}; rows are {ROWS}")
 
 
@@ -472,7 +479,8 @@ def _summarise(rows: list[dict]) -> dict:
     for r in rows:
         if "steps_per_s" in r:
             r["x_stock"] = r["steps_per_s"] / stock if stock else None
-            r["x_floor_time"] = r["ms_per_step"] / floor if floor and not r["row"].startswith("vec-") else None
+            single = not r["row"].startswith(("vec-", "learner-"))
+            r["x_floor_time"] = r["ms_per_step"] / floor if floor and single else None
     goals = {}
     if "ours" in by:
         if stock:
@@ -486,10 +494,14 @@ def _summarise(rows: list[dict]) -> dict:
                 goals[f"vec_{mode}_{two.replace('-', '_')}_vs_1w"] = by[f"vec-{mode}-{two}"]["steps_per_s"] / one["steps_per_s"]
     if "fidelity" in by:
         goals["fidelity_fraction"] = by["fidelity"]["agree_fraction"]
+    if "learner-ours" in by:
+        goals["learner_overhead_share"] = by["learner-ours"]["learner_share"]
+        if "steps_per_s" in by.get("learner-sb3", {}):
+            goals["train_speed_vs_sb3"] = by["learner-ours"]["steps_per_s"] / by["learner-sb3"]["steps_per_s"]
     met = {}
     for k, v in goals.items():
         target = GOALS["vec_2w_vs_1w" if k.startswith("vec_") else k]
-        met[k] = {"value": v, "target": target, "met": v <= target if k == "time_vs_floor" else v >= target}
+        met[k] = {"value": v, "target": target, "met": v <= target if k in AT_MOST else v >= target}
     return met
 
 
@@ -528,6 +540,14 @@ def format_table(rows: list[dict], goals: dict) -> str:
             lines.append("")
             lines.append(f"vec-{mode}: slot ms per step in the 1-worker warm-up ({cost}); worker slots "
                          + "; ".join(f"{k[len(f'vec-{mode}-'):]} {v}" for k, v in groups.items()))
+    learner = {r["row"]: r for r in rows if r["row"].startswith("learner-")}
+    if "learner-ours" in learner:
+        o = learner["learner-ours"]
+        sb3 = learner.get("learner-sb3", {})
+        lines.append("")
+        lines.append(f"learner: our training loop spends {o['env_seconds']:.1f} of {o['seconds']:.1f} s in env.step "
+                     f"(learner share {o['learner_share'] * 100:.1f}%); sb3-contrib RecurrentPPO: "
+                     + (f"{sb3['steps_per_s']:.1f} steps/s" if "steps_per_s" in sb3 else sb3.get("skipped", "not run")))
     ours = next((r for r in rows if r["row"] == "ours"), None)
     if ours and "profile_ms_per_step" in ours:
         p = ours["profile_ms_per_step"]
@@ -538,7 +558,7 @@ def format_table(rows: list[dict], goals: dict) -> str:
         lines.append("| goal | value | target | met |")
         lines.append("|---|---|---|---|")
         for k, g in goals.items():
-            op = "≤" if k == "time_vs_floor" else "≥"
+            op = "≤" if k in AT_MOST else "≥"
             lines.append(f"| {k} | {g['value']:.3f} | {op} {g['target']} | {'yes' if g['met'] else 'NO'} |")
     return "\n".join(lines)
 
