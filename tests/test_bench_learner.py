@@ -20,7 +20,7 @@ def test_adapter_returns_numpy_and_terminal_observations():
     venv = _sb3_vec_env(_toy(steps=3))
     obs = venv.reset()
     assert isinstance(obs["joint"], np.ndarray) and obs["joint"].shape == (3, 7)
-    for t in range(3):
+    for _ in range(3):
         obs, reward, done, infos = venv.step(np.zeros((3, 10), np.float32))
         assert reward.dtype == np.float32 and done.shape == (3,)
     assert done.all()  # the horizon of 3 steps
