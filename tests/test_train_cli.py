@@ -288,3 +288,15 @@ def test_resume_notes_say_what_is_restored(tmp_path, monkeypatch, capsys):
         assert words in note, (words, note)
     ckpt = load_checkpoint(c / "checkpoints" / "last.pt")
     assert ckpt["rank_states"][0]["env"] is None
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has CUDA")
+def test_asking_for_cuda_without_it_is_one_error_line(tmp_path, capsys):
+    assert main([*TINY, f"log.run_dir={tmp_path / 'r'}", "device=cuda"]) == 2
+    assert "device: cuda was asked for but torch sees no CUDA device" in one_line(capsys.readouterr().err)
+
+
+def test_the_learner_device_is_a_config_value(tmp_path):
+    summary = train(tiny(tmp_path / "cpu", "device=cpu"))
+    assert summary["steps"] > 0
+    assert load_checkpoint(tmp_path / "cpu" / "checkpoints" / "last.pt")["config"]["device"] == "cpu"

@@ -38,7 +38,7 @@ def init_distributed(device_pref: str) -> DistInfo:
     local = int(os.environ.get("LOCAL_RANK", "0"))
     use_cuda = device_pref == "cuda" or (device_pref == "auto" and torch.cuda.is_available())
     if device_pref == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device: cuda was asked for but torch sees no CUDA device")
+        raise ValueError("device: cuda was asked for but torch sees no CUDA device (device=auto or device=cpu trains on the CPU)")
     device = torch.device(f"cuda:{local}" if use_cuda else "cpu")
     if use_cuda:
         torch.cuda.set_device(device)
