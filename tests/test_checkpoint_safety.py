@@ -26,15 +26,13 @@ from hpd_rearrange.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from tests.test_train import TINY
+from tests.test_train_cli import SAC_TINY as SAC_TINY_160
 from tests.toy_envs import one_thread
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["env_kind=toy", "policy.hidden_size=16", "policy.num_layers=1", "policy.state_mlp=[16]",
-        "ppo.rollout_steps=8", "env.tasks={main: 2, pick: 1, open: 1}", "log.progress=false",
-        "log.tensorboard=false"]
-SAC_TINY = ["algo=sac", "env_kind=toy", "env.tasks={navigate: 4}", "sac.hidden=[16]", "sac.batch_size=16",
-            "sac.learning_starts=32", "sac.log_interval=10", "log.progress=false", "log.tensorboard=false",
-            "total_steps=80"]
+# The trainer tests' tiny configs (SAC: half their steps).
+SAC_TINY = [*SAC_TINY_160, "total_steps=80"]
 
 
 @pytest.fixture(autouse=True)
