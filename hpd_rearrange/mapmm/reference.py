@@ -126,7 +126,10 @@ def _wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-class ReferencePolicy:
+class AStarReferencePolicy:
+    """The first, reactive reference (steps 1-4 of the module docstring's old version): look-ahead
+    placement + A*. Kept for comparison; `ReferencePolicy` plans offline."""
+
     def __init__(self, env: MapMMVecEnv, lookahead: int = 12, replan_every: int = 10):
         self.env = env
         self.lookahead = lookahead
@@ -264,6 +267,86 @@ class ReferencePolicy:
         v = max(-0.2, min(0.2, 1.2 * ex))
         w = max(-1.0, min(1.0, 2.0 * eth + 3.0 * ey * (1.0 if ex >= 0 else -1.0)))
         return v / 0.2, w
+
+
+class ReferencePolicy:
+    """The planned reference: per episode, `planner.plan_base` gives a base pose for every step of
+    the gripper's (base-independent) desired path; each step the policy finds where on that path
+    the desired pose is (progress k), and tracks the plan with a Kanayama controller: reference
+    pose B(k), feed-forward B(k) → B(k+1) (none while the desired pose waits at a goal or during
+    the head start, when the reference slides from the start pose to B(0))."""
+
+    KX, KY, KTH = 4.0, 60.0, 5.0
+
+    def __init__(self, env: MapMMVecEnv):
+        self.env = env
+        self._plans: dict[str, dict] = {}
+        n = env.num_envs
+        self._k = [0] * n
+        self._ep_ids: list = [None] * n
+
+    def plan(self, ep: MapEpisode) -> dict:
+        from .planner import plan_base
+
+        p = self._plans.get(ep.episode_id)
+        if p is None:
+            if len(self._plans) > 256:
+                self._plans.clear()
+            p = self._plans[ep.episode_id] = plan_base(ep, self.env.cfg)
+        return p
+
+    def act(self) -> torch.Tensor:
+        env, cfg = self.env, self.env.cfg
+        desired = env.motion.desired.numpy()
+        waiting = env.motion.at_goal_waypoint().numpy()
+        base = env.base.numpy().astype(np.float64)
+        out = np.zeros((env.num_envs, 2), dtype=np.float32)
+        dt = cfg.dt
+        for r in range(env.num_envs):
+            ep = env.episodes[r]
+            t = int(env.t[r])
+            if self._ep_ids[r] != ep.episode_id or t == 0:
+                self._ep_ids[r] = ep.episode_id
+                self._k[r] = 0
+            p = self.plan(ep)
+            D, B = p["poses"], p["base"]
+            T = len(D) - 1
+            k0 = self._k[r]
+            win = D[k0:min(k0 + 4, T + 1), :3]
+            k = k0 + int(np.argmin(np.linalg.norm(win - desired[r, :3], axis=1)))
+            self._k[r] = k
+            if t < cfg.head_start_steps:
+                h = max(cfg.head_start_steps, 1)
+                s0 = np.array(ep.robot_start, dtype=np.float64)
+                ref = _lerp_pose(s0, B[0], t / h)
+                nxt = _lerp_pose(s0, B[0], (t + 1) / h)
+            elif waiting[r]:
+                ref = nxt = B[k]
+            else:
+                ref, nxt = B[k], B[min(k + 1, T)]
+            out[r] = self._kanayama(base[r], ref, nxt, dt, cfg.base_speed, cfg.base_yaw_rate)
+        return torch.from_numpy(out)
+
+    def _kanayama(self, cur, ref, nxt, dt, vmax, wmax):
+        c, s = math.cos(cur[2]), math.sin(cur[2])
+        dx, dy = ref[0] - cur[0], ref[1] - cur[1]
+        ex, ey = c * dx + s * dy, -s * dx + c * dy
+        eth = _wrap(ref[2] - cur[2])
+        cr, sr = math.cos(ref[2]), math.sin(ref[2])
+        fdx, fdy = nxt[0] - ref[0], nxt[1] - ref[1]
+        v_r = (cr * fdx + sr * fdy) / dt
+        w_r = _wrap(nxt[2] - ref[2]) / dt
+        v = v_r * math.cos(eth) + self.KX * ex
+        sgn = 1.0 if v_r >= 0 else -1.0
+        w = w_r + abs(v_r) * self.KY * ey * sgn + self.KTH * math.sin(eth)
+        if abs(v_r) < 1e-6:  # no feed-forward: still correct lateral errors while driving
+            w += self.KY * 0.02 * ey * (1.0 if ex >= 0 else -1.0) * min(1.0, abs(ex) / 0.05)
+        return max(-1.0, min(1.0, v / vmax)), max(-1.0, min(1.0, w / wmax))
+
+
+def _lerp_pose(a, b, f):
+    f = min(max(f, 0.0), 1.0)
+    return np.array([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), _wrap(a[2] + f * _wrap(b[2] - a[2]))])
 
 
 def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | None = None, progress: bool = False,
