@@ -178,7 +178,7 @@ def _states() -> dict:
     compact[full] = np.arange(len(full))
     nd, na, nr = shape
     di, ai, ri = np.unravel_index(full, shape)
-    offs = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-2, -1, 0, 1, 2)]
+    offs = [(i, j, k) for i in (-1, 0, 1) for j in (-2, -1, 0, 1, 2) for k in (-3, -2, -1, 0, 1, 2, 3)]
     pred = np.full((len(offs), len(full)), -1, dtype=np.int64)
     for o, (i, j, k) in enumerate(offs):
         pi, pj, pk = di - i, ai - j, ri - k
