@@ -12,17 +12,18 @@ policy:
   hidden_size: 256
   num_layers: 1
   state_mlp: [256, 256]
-  # Unsquashed mean: a tanh-saturated grasp mean gets no gradient back (see toy_ssd.yaml).
-  mean_activation: none
-  # std 0.6 on the arm and base, 0.3 on the grasp: holding survives the dead zone (contract.py).
-  log_std_init: [-0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -1.2]
+  # std 0.6 on the arm and base, 0.5 on the grasp, the mean squashed by tanh (the default), and
+  # AuxDistill's entropy bonus (the default 0.001). Measured on place (eval/experiments/skills_state):
+  # with an unsquashed mean, grasp std 0.3 and no entropy bonus the policy learned to carry the
+  # object to the goal and then never let go (success 0.06 at 50k steps, 0.00 at 120k); with these,
+  # releases near the goal kept happening (0.23 at 58k).
+  log_std_init: [-0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.5, -0.7]
 ppo:
   rollout_steps: 128
   epochs: 4
   num_minibatches: 4
   lr: 3.0e-4
   lr_final: 3.0e-5
-  entropy_coef: 0.0
   max_grad_norm: 0.5
   gamma: 0.99
 ssd:
