@@ -11,10 +11,11 @@ rows:
     name: Oracle expert (privileged state)
     policy: oracle
     seeds: 1
-    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (17 min on 2 CPU cores). The expert is
-      deterministic but the CPU physics is not bit-for-bit across processes - against eval/certification/ 54 of the
-      300 episodes took a different number of steps (35 of them by at most 5, at most 229) and two swapped outcome
-      (hard 99 solved, hard 118 timed out); earlier runs of the same expert lost hard 166
+    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (17 min on 2 quiet CPU cores). Re-run on
+      2026-12-16 after the env refactor (seeded resets now rebuild the scene) - every outcome equals
+      eval/certification/; 42 of the 300 episodes took a different number of steps (22 by at most 5, at most 284),
+      the CPU physics not being bit-for-bit across processes. The run before it had two swapped outcomes (hard 99,
+      hard 118)
   - id: random
     name: Random policy
     policy: random
