@@ -29,6 +29,10 @@ def read_history(run: Path) -> list[dict]:
     return rows
 
 
+def _number(value) -> float:
+    return float("nan") if value is None else float(value)  # None: no episode of the task had ended yet
+
+
 def curves(rows: list[dict]) -> dict[str, dict[str, list[float]]]:
     """{task: {"step": [...], "success": [...], "return": [...]}} from a run's history."""
     out: dict[str, dict[str, list[float]]] = {}
@@ -36,8 +40,8 @@ def curves(rows: list[dict]) -> dict[str, dict[str, list[float]]]:
         for task, value in (r.get("success") or {}).items():
             c = out.setdefault(task, {"step": [], "success": [], "return": []})
             c["step"].append(float(r["step"]))
-            c["success"].append(float(value))
-            c["return"].append(float((r.get("return") or {}).get(task, float("nan"))))
+            c["success"].append(_number(value))
+            c["return"].append(_number((r.get("return") or {}).get(task)))
     return out
 
 
@@ -87,8 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         return cli_error(e)
     plot(runs, Path(args.out))
-    if args.json:
-        atomic_write_text(args.json, json.dumps(runs, indent=1))
+    if args.json:  # NaN (no episode yet) as null: strict JSON
+        plain = {r: {t: {k: [None if v != v else v for v in vs] for k, vs in c.items()} for t, c in tasks.items()}
+                 for r, tasks in runs.items()}
+        atomic_write_text(args.json, json.dumps(plain, indent=1))
     print(f"wrote {args.out}" + (f" and {args.json}" if args.json else ""))
     return 0
 
