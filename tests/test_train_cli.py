@@ -146,6 +146,7 @@ def signal_at_env_step(monkeypatch, at_step: int, sig=signal.SIGINT) -> None:
 
 def test_an_interrupted_rollout_is_discarded_and_the_checkpoint_resumes_exactly(tmp_path, monkeypatch):
     total = 6 * STEPS_PER_UPDATE
+    before = signal.getsignal(signal.SIGINT)  # default_int_handler, or SIG_IGN under nohup / a background job
     train(tiny(tmp_path / "full", f"total_steps={total}"))
     with monkeypatch.context() as m:
         signal_at_env_step(m, 8 * 3 + 5)  # inside the 4th rollout
@@ -153,7 +154,7 @@ def test_an_interrupted_rollout_is_discarded_and_the_checkpoint_resumes_exactly(
     assert summary["interrupted"] == "SIGINT" and summary["updates"] == 3 and summary["steps"] == 3 * STEPS_PER_UPDATE
     cut = tmp_path / "cut" / "checkpoints" / "last.pt"
     assert load_checkpoint(cut)["update"] == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the trainer put the handler back
+    assert signal.getsignal(signal.SIGINT) is before  # the trainer put the handler back
     train(load_config(TrainConfig, None, [f"log.run_dir={tmp_path / 'resumed'}"], base=load_checkpoint(cut)["config"]),
           resume=str(cut))
     assert_same_run(load_checkpoint(tmp_path / "full" / "checkpoints" / "last.pt"),
@@ -192,10 +193,11 @@ def test_a_second_signal_aborts_without_a_final_checkpoint(tmp_path, monkeypatch
 
     monkeypatch.setattr(RecurrentPPO, "update", update)
     run = tmp_path / "run"
+    before = signal.getsignal(signal.SIGINT)
     assert main([*TINY, f"log.run_dir={run}", "total_steps=64"]) == 130
     assert "interrupted again while stopping: no final checkpoint written" in one_line(capsys.readouterr().err)
     assert not (run / "checkpoints" / "last.pt").exists() and not (run / "summary.json").exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_sac_stops_after_the_interrupted_env_step_and_resumes_exactly(tmp_path, monkeypatch):
