@@ -7,12 +7,11 @@ import math
 
 import pytest
 import torch
+from test_mapmm_helpers import far_goal, obstacle, one_room
 
 from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
 from hpd_rearrange.mapmm.generator import generate_episode
 from hpd_rearrange.mapmm.tasks import FAILURE_LIMIT
-
-from test_mapmm_helpers import far_goal, obstacle, one_room
 
 torch.set_num_threads(1)
 

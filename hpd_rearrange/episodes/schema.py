@@ -13,15 +13,12 @@ episode and the field on failure; `store.load_episodes` also checks every episod
 
 from __future__ import annotations
 
-import gzip
-import json
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..io_utils import atomic_write_bytes, gzip_bytes
 from ..scenes.objects import OBJECT_KINDS
-from ..scenes.spec import SpecError, canonical_json, first_nonfinite, spec_from_dict
+from ..scenes.spec import SpecError, canonical_json, first_nonfinite, read_dataset_json, spec_from_dict
 
 EPISODE_SCHEMA_VERSION = 1
 DATASET_FORMAT = "hpd_rearrange.episodes"
@@ -136,28 +133,7 @@ def save_dataset(ds: EpisodeDataset, path: Path | str) -> None:
 
 def load_dataset(path: Path | str) -> EpisodeDataset:
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise SpecError(f"{path}: episode file not found") from None
-    except IsADirectoryError:
-        raise SpecError(f"{path}: is a directory, expected an episode file (<split>.json.gz)") from None
-    except OSError as e:
-        raise SpecError(f"{path}: cannot read the episode file ({e.strerror or e})") from None
-    try:
-        text = gzip.decompress(raw).decode()
-    except (EOFError, OSError, zlib.error) as e:
-        raise SpecError(f"{path}: not a complete gzip stream ({e}); the file is truncated or corrupt") from e
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SpecError(f"{path}: invalid JSON ({e})") from e
-    if not isinstance(data, dict) or data.get("format") != DATASET_FORMAT:
-        got = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise SpecError(f"{path}: field 'format' is {got!r}, expected {DATASET_FORMAT!r}")
-    if data.get("version") != EPISODE_SCHEMA_VERSION:
-        raise SpecError(f"{path}: field 'version' is {data.get('version')!r}, this code reads version "
-                        f"{EPISODE_SCHEMA_VERSION}")
+    data = read_dataset_json(path, DATASET_FORMAT, EPISODE_SCHEMA_VERSION, "<split>.json.gz")
     for key in ("split", "seed", "scene_split", "episodes"):
         if key not in data:
             raise SpecError(f"{path}: missing field {key!r}")

@@ -25,7 +25,15 @@ import sys
 import time
 from pathlib import Path
 
-from ..io_utils import CliParser, atomic_write_text, cli_error, non_negative_int, output_dir, output_file, positive_int
+from ..io_utils import (
+    CliParser,
+    atomic_write_text,
+    cli_error,
+    non_negative_int,
+    output_dir,
+    output_file,
+    positive_int,
+)
 from ..scenes.spec import SpecError
 from .spec import EVAL_SEEDS, MAIN_TASKS, MapDataset, eval_dir, eval_set_path, load_dataset, load_eval_set
 

@@ -18,7 +18,7 @@ from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 from ..io_utils import atomic_write_bytes  # noqa: E402
 from .generator import ee_path_points, placement  # noqa: E402
-from .occupancy import BASE_RADIUS, GRID_RES, leaf_segment, static_grid  # noqa: E402
+from .occupancy import BASE_RADIUS, leaf_segment, static_grid  # noqa: E402
 from .spec import MapEpisode  # noqa: E402
 
 KIND_COLORS = {"wall": "#444444", "desk": "#b07d48", "obstacle": "#c0392b"}

@@ -32,7 +32,16 @@ import numpy as np
 from scipy import ndimage
 
 from .kinematics import CARRY_POSITION
-from .occupancy import BASE_RADIUS, GRID_RES, clearance, handle_point, leaf_direction, pull_normal, rasterize_leaf, static_grid
+from .occupancy import (
+    BASE_RADIUS,
+    GRID_RES,
+    clearance,
+    handle_point,
+    leaf_direction,
+    pull_normal,
+    rasterize_leaf,
+    static_grid,
+)
 from .spec import CANVAS, Box, Door, GoalPose, MapDataset, MapEpisode, Room
 
 SUBSKILLS = ("navigate", "avoid", "pick", "place", "open")

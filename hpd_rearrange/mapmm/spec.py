@@ -19,15 +19,13 @@ on failure. The shipped evaluation sets are additionally pinned by SHA-256 in
 
 from __future__ import annotations
 
-import gzip
 import hashlib
 import json
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..io_utils import atomic_write_bytes, atomic_write_text, data_root, gzip_bytes
-from ..scenes.spec import SpecError, canonical_json, first_nonfinite, spec_from_dict
+from ..scenes.spec import SpecError, canonical_json, first_nonfinite, read_dataset_json, spec_from_dict
 
 MAPMM_SCHEMA_VERSION = 1
 DATASET_FORMAT = "hpd_rearrange.mapmm.episodes"
@@ -160,28 +158,7 @@ def save_dataset(ds: MapDataset, path: Path | str) -> None:
 
 def load_dataset(path: Path | str) -> MapDataset:
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise SpecError(f"{path}: episode file not found") from None
-    except IsADirectoryError:
-        raise SpecError(f"{path}: is a directory, expected an episode file (<task>.json.gz)") from None
-    except OSError as e:
-        raise SpecError(f"{path}: cannot read the episode file ({e.strerror or e})") from None
-    try:
-        text = gzip.decompress(raw).decode()
-    except (EOFError, OSError, zlib.error, UnicodeDecodeError) as e:
-        raise SpecError(f"{path}: not a complete gzip stream ({e}); the file is truncated or corrupt") from e
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SpecError(f"{path}: invalid JSON ({e})") from e
-    if not isinstance(data, dict) or data.get("format") != DATASET_FORMAT:
-        got = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise SpecError(f"{path}: field 'format' is {got!r}, expected {DATASET_FORMAT!r}")
-    if data.get("version") != MAPMM_SCHEMA_VERSION:
-        raise SpecError(f"{path}: field 'version' is {data.get('version')!r}, this code reads version "
-                        f"{MAPMM_SCHEMA_VERSION}")
+    data = read_dataset_json(path, DATASET_FORMAT, MAPMM_SCHEMA_VERSION, "<task>.json.gz")
     for key in ("task", "seed", "episodes"):
         if key not in data:
             raise SpecError(f"{path}: missing field {key!r}")

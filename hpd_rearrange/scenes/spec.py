@@ -11,10 +11,13 @@ works from); `pose = (x, y, yaw)` places it in the world.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import math
+import zlib
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 from ..config import ConfigError, from_dict
 
@@ -205,6 +208,34 @@ def local_rect_aabb(pose: Vec3, rect: tuple[float, float, float, float]) -> tupl
 def canonical_json(data: dict) -> str:
     """Deterministic JSON: sorted keys, no spaces. Same data → same bytes → same hash."""
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def read_dataset_json(path: Path | str, fmt: str, version: int, example: str) -> dict:
+    """The top-level object of a gzipped JSON data file whose `format` is `fmt` and `version` is
+    `version`; any other file is a SpecError naming it (`example`: what the file should be named)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise SpecError(f"{path}: episode file not found") from None
+    except IsADirectoryError:
+        raise SpecError(f"{path}: is a directory, expected an episode file ({example})") from None
+    except OSError as e:
+        raise SpecError(f"{path}: cannot read the episode file ({e.strerror or e})") from None
+    try:
+        text = gzip.decompress(raw).decode()
+    except (EOFError, OSError, zlib.error, UnicodeDecodeError) as e:
+        raise SpecError(f"{path}: not a complete gzip stream ({e}); the file is truncated or corrupt") from e
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SpecError(f"{path}: invalid JSON ({e})") from e
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise SpecError(f"{path}: field 'format' is {got!r}, expected {fmt!r}")
+    if data.get("version") != version:
+        raise SpecError(f"{path}: field 'version' is {data.get('version')!r}, this code reads version {version}")
+    return data
 
 
 def content_hash(data: dict) -> str:
