@@ -10,6 +10,7 @@ its peak RSS is its own and a first-frame shader compilation (~3.5 s) never land
 | ours | `HPDRearrange-v0`, `depth` mode, both cameras 128×128 (`make_env`) |
 | ours-state | the same task in `state` mode (no cameras) |
 | learner-env, -ours, -sb3 | the `make train` setting (state mode, 6 instances, one process): the vector env alone; our recurrent PPO loop, with the env's share of its wall time; sb3-contrib's RecurrentPPO on the same env (`bench_learner.py`) |
+| mapmm-<N>envs | the map-based system's batched kinematic vector env (`hpd_rearrange/mapmm`), Task 1 main rows, N = 64 and 256 envs in one process, one torch thread, random base commands, auto-resets included |
 | vec-<mode>-1w, -2w, -2w-balanced | the multi-task vector env (default task mix, 6 instances) with 1 worker process, with 2 (slots dealt round-robin), and with 2 whose slots are dealt by `balanced_slots` on the step times measured in the 1-worker warm-up; the three alternate in rounds in one process (`--only vec-state` / `vec-depth`) |
 
 `ours` and `floor` share one process and alternate in rounds, so that a change of machine load
@@ -49,11 +50,11 @@ from .io_utils import atomic_write_text
 DEFAULT_STEPS = 300
 VECTOR_STEP_FRACTION = 0.4  # vector rows: 0.4 · steps vector steps of 6 instances (the noisiest rows)
 ROUNDS = 5  # ours/floor alternate in this many rounds
-ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity", "learner")  # vec-<mode>, learner: three rows each
+ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity", "learner", "mapmm")  # vec-<mode>, learner: three rows each
 PHYSICS_SUBSTEPS = 5  # 100 Hz physics / 20 Hz control
 FIDELITY_TOLERANCE = 0.02  # metres
 GOALS = {"speedup_vs_stock": 7.0, "time_vs_floor": 1.5, "vec_2w_vs_1w": 1.7, "fidelity_fraction": 0.95,
-         "learner_overhead_share": 0.30, "train_speed_vs_sb3": 1.5}
+         "learner_overhead_share": 0.30, "train_speed_vs_sb3": 1.5, "mapmm_steps_per_s": 1000.0}
 AT_MOST = ("time_vs_floor", "learner_overhead_share")  # goals met at or below their target
 
 
@@ -449,6 +450,17 @@ def _child(row: str, steps: int, out_dir: Path) -> list[dict]:
         from .bench_learner import run_learner
 
         return run_learner(max(2, steps // 100))
+    if row == "mapmm":
+        import torch
+
+        from .mapmm.__main__ import bench as mapmm_bench
+
+        torch.set_num_threads(1)
+        out = []
+        for r in mapmm_bench(envs=(64, 256), steps=max(20, steps // 3)):
+            out.append({"row": f"mapmm-{r['num_envs']}envs", "steps": r["steps"], "seconds": r["seconds"],
+                        "resets": r["resets"], "peak_rss_mb": _peak_rss_mb()})
+        return out
     raise ValueError(f"unknown benchmark row {row!r}; rows are {ROWS}")
 
 
@@ -479,7 +491,7 @@ def _summarise(rows: list[dict]) -> dict:
     for r in rows:
         if "steps_per_s" in r:
             r["x_stock"] = r["steps_per_s"] / stock if stock else None
-            single = not r["row"].startswith(("vec-", "learner-"))
+            single = not r["row"].startswith(("vec-", "learner-", "mapmm-"))
             r["x_floor_time"] = r["ms_per_step"] / floor if floor and single else None
     goals = {}
     if "ours" in by:
@@ -494,6 +506,9 @@ def _summarise(rows: list[dict]) -> dict:
                 goals[f"vec_{mode}_{two.replace('-', '_')}_vs_1w"] = by[f"vec-{mode}-{two}"]["steps_per_s"] / one["steps_per_s"]
     if "fidelity" in by:
         goals["fidelity_fraction"] = by["fidelity"]["agree_fraction"]
+    mapmm = [r["steps_per_s"] for r in rows if r["row"].startswith("mapmm-")]
+    if mapmm:
+        goals["mapmm_steps_per_s"] = max(mapmm)
     if "learner-ours" in by:
         goals["learner_overhead_share"] = by["learner-ours"]["learner_share"]
         if "steps_per_s" in by.get("learner-sb3", {}):

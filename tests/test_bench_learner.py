@@ -45,3 +45,13 @@ def test_timed_env_adds_up_step_time_and_passes_everything_else():
     timed.reset(seed=0)
     timed.step(torch.zeros(3, 10))
     assert timed.seconds > 0 and timed.num_envs == 3 and timed.task_index is env.task_index
+
+
+def test_the_map_based_system_bench_row_times_both_batch_sizes(tmp_path):
+    from hpd_rearrange.bench import _child, _summarise
+
+    rows = _child("mapmm", 60, tmp_path)
+    assert [r["row"] for r in rows] == ["mapmm-64envs", "mapmm-256envs"]
+    assert rows[0]["steps"] == 64 * 20 and rows[1]["steps"] == 256 * 20 and all(r["seconds"] > 0 for r in rows)
+    goals = _summarise(rows)
+    assert goals["mapmm_steps_per_s"]["value"] == max(r["steps_per_s"] for r in rows)
