@@ -137,10 +137,11 @@ def _sb3_vec_env(env):
             return [getattr(env, name)] * env.num_envs
 
         def set_attr(self, name, value, indices=None):
-            raise NotImplementedError
+            setattr(env, name, value)  # one vector env behind every index
 
         def env_method(self, name, *args, indices=None, **kwargs):
-            raise NotImplementedError
+            result = getattr(env, name)(*args, **kwargs)
+            return [result] * len(self._get_indices(indices))
 
         def env_is_wrapped(self, wrapper_class, indices=None):
             return [False] * env.num_envs

@@ -26,6 +26,11 @@ def test_adapter_returns_numpy_and_terminal_observations():
     assert done.all()  # the horizon of 3 steps
     assert all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
     assert infos[0]["terminal_observation"]["joint"].shape == (7,)
+    assert venv.get_attr("num_envs") == [3, 3, 3]
+    assert venv.env_method("state_dict", indices=[0, 2])[0].keys() == venv.env_method("state_dict")[1].keys()
+    assert len(venv.env_method("state_dict", indices=[0, 2])) == 2
+    venv.set_attr("bench_marker", 7)
+    assert venv.get_attr("bench_marker") == [7, 7, 7]
 
 
 def test_sb3_recurrent_ppo_trains_on_the_adapter():

@@ -22,6 +22,8 @@ class RewardScaler:
         self.enabled = enabled
         self.eps = eps
         dev = task_ids.device
+        # The slots of each task present (fixed for the env's life).
+        self._rows = [(t, task_ids == t) for t in torch.unique(task_ids).tolist()]
         self.ret = torch.zeros(task_ids.numel(), dtype=torch.float64, device=dev)
         self.count = torch.zeros(num_tasks, dtype=torch.float64, device=dev)
         self.mean = torch.zeros(num_tasks, dtype=torch.float64, device=dev)
@@ -37,8 +39,8 @@ class RewardScaler:
         if not self.enabled:
             return reward
         self.ret = self.ret * self.gamma.to(torch.float64) + reward.to(torch.float64)
-        for t in torch.unique(self.task_ids).tolist():
-            x = self.ret[self.task_ids == t]
+        for t, rows in self._rows:
+            x = self.ret[rows]
             n = float(x.numel())
             bm, bv = x.mean(), x.var(unbiased=False)
             delta, tot = bm - self.mean[t], self.count[t] + n

@@ -165,18 +165,20 @@ class TaskEnvBase(FastCpuScene):
             self._grids[spec.scene_id] = OccupancyGrid(spec)
         return self._grids[spec.scene_id]
 
+    def grid_graph(self, spec: SceneSpec):
+        """The free-cell graph of the scene's grid (for geodesic fields), built once per scene."""
+        if spec.scene_id not in self._graphs:
+            self._graphs[spec.scene_id] = grid_graph(self.grid(spec))
+        return self._graphs[spec.scene_id]
+
     def geodesic_field(self, spec: SceneSpec, point) -> GeodesicField:
         """Geodesic distances (closed receptacles) to the cells the base can work at `point` from."""
+        grid = self.grid(spec)
         # Keyed by the grid cell of the point: a resting object keeps its field, a few cm of settling too.
-        res = self.grid(spec).resolution
-        key = (spec.scene_id, round(float(point[0]) / res), round(float(point[1]) / res))
+        key = (spec.scene_id, round(float(point[0]) / grid.resolution), round(float(point[1]) / grid.resolution))
         field = self._field_cache.pop(key, None)
         if field is None:
-            grid = self.grid(spec)
-            if spec.scene_id not in self._graphs:
-                self._graphs[spec.scene_id] = grid_graph(grid)
-            field = GeodesicField(grid, standing_cells(grid, (float(point[0]), float(point[1]))),
-                                  self._graphs[spec.scene_id])
+            field = GeodesicField(grid, standing_cells(grid, (float(point[0]), float(point[1]))), self.grid_graph(spec))
         self._field_cache[key] = field
         while len(self._field_cache) > FIELD_CACHE:
             self._field_cache.popitem(last=False)

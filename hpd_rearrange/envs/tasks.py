@@ -101,7 +101,7 @@ from ..contract import TASK_HORIZONS
 from ..scenes.builder import link_open_aabb
 from .base import OPEN_FRACTION, SUCCESS_RADIUS, TaskEnvBase
 from .frames import wrap_angle
-from .navigation import STANDING_REACH, GeodesicField, cell_centers, grid_graph, standing_cells
+from .navigation import STANDING_REACH, GeodesicField, cell_centers, standing_cells
 from .robot import ARM_CARRY, ARM_REST
 
 MAX_DELTA = 0.2  # clip per-step distance changes (an attach can jump the object)
@@ -240,11 +240,7 @@ class NavigateTask(SubSkillBase):
                 point = self.obj_start_pos[i]
             self._nav_target[i] = point
             grid = self.grid(self.spec[i])
-            key = self.spec[i].scene_id
-            self._graphs = getattr(self, "_graphs", {})
-            if key not in self._graphs:
-                self._graphs[key] = grid_graph(grid)
-            self._fields[i] = GeodesicField(grid, standing_cells(grid, point.tolist()), self._graphs[key])
+            self._fields[i] = GeodesicField(grid, standing_cells(grid, point.tolist()), self.grid_graph(self.spec[i]))
 
     def _nav_state(self, s):
         to = self._nav_target[:, :2] - s["base_xy"]

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
 from ..contract import TASK_NAMES
 from ..io_utils import atomic_write_text, cli_error, non_negative_int, positive_int
+from .metrics import mean_std
 from .splits import EVAL_SPLITS
 
 
@@ -27,8 +27,8 @@ def _returns(doc: dict) -> list[float]:
 
 
 def _mean_std(xs: list[float]) -> tuple[float, float]:
-    m = sum(xs) / len(xs)
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / max(1, len(xs) - 1))
+    m = mean_std(xs)
+    return m["mean"], m["std"] or 0.0  # one episode: no spread
 
 
 def alignment_row(task: str, oracle: dict, random: dict) -> dict:
