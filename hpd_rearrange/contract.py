@@ -10,6 +10,9 @@ from __future__ import annotations
 
 TASK_NAMES = ("main", "navigate", "pick", "place", "open")  # task id = index
 SUBSKILLS = TASK_NAMES[1:]
+# The map-based system's tasks (hpd_rearrange/mapmm): "main" is its Task 1 or Task 2.
+MAPMM_TASK_NAMES = ("main", "navigate", "avoid", "pick", "place", "open")
+MAPMM_SUBSKILLS = MAPMM_TASK_NAMES[1:]
 # Step budget of each task's episodes (the main task's is the paper's 1500).
 TASK_HORIZONS = {"main": 1500, "navigate": 500, "pick": 300, "place": 300, "open": 300}
 

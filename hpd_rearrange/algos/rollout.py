@@ -33,6 +33,8 @@ class TrainingEpisode:
     ret: float
     length: int
     success: bool
+    # the env's `episode_stats` at the episode's end (e.g. the map-based system's IK failures)
+    stats: dict[str, float] | None = None
 
 
 def check_finite(tensors: dict[str, torch.Tensor], what: str) -> None:

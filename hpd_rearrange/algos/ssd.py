@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..contract import SUBSKILLS, TASK_NAMES
+from ..contract import MAPMM_SUBSKILLS, SUBSKILLS, TASK_NAMES
 from ..policy import RecurrentActorCritic
 from ..policy.distributions import kl_per_dim
 
@@ -39,15 +39,18 @@ MAIN_TASK = TASK_NAMES.index("main")
 class SSDConfig:
     enabled: bool = True
     coef: float = 0.05  # λ (paper V-A)
-    # Which sub-skills distil into the main task (Tab. IV's ablations drop one at a time).
+    # Which sub-skills distil into the main task (Tab. IV's ablations drop one at a time). Names of
+    # the rearrangement benchmark's sub-skills or of the map-based system's (MAPMM_SUBSKILLS); the
+    # trainer checks them against the env's tasks.
     subskills: list[str] = field(default_factory=lambda: list(SUBSKILLS))
     normalize: str = "main_samples"  # "main_samples" | "per_subskill" | "sum"
     kl_reduction: str = "sum"  # "sum" | "mean" over action dimensions
 
     def __post_init__(self) -> None:
-        bad = [s for s in self.subskills if s not in SUBSKILLS]
+        known = list(dict.fromkeys((*SUBSKILLS, *MAPMM_SUBSKILLS)))
+        bad = [s for s in self.subskills if s not in known]
         if bad:
-            raise ValueError(f"ssd.subskills: unknown sub-skills {bad} (known: {list(SUBSKILLS)})")
+            raise ValueError(f"ssd.subskills: unknown sub-skills {bad} (known: {known})")
         if len(set(self.subskills)) != len(self.subskills):
             raise ValueError(f"ssd.subskills: listed twice in {self.subskills}")
         if self.normalize not in ("main_samples", "per_subskill", "sum"):
@@ -57,14 +60,20 @@ class SSDConfig:
         if self.coef < 0:
             raise ValueError(f"ssd.coef: must be >= 0, got {self.coef}")
 
-    @property
-    def teacher_task_ids(self) -> list[int]:
-        return [TASK_NAMES.index(s) for s in self.subskills]
+    def check_tasks(self, task_names: tuple[str, ...]) -> None:
+        """Every distilled sub-skill must be one of the env's tasks (other than the main task)."""
+        bad = [s for s in self.subskills if s not in task_names[1:]]
+        if bad:
+            raise ValueError(f"ssd.subskills: {bad} are not sub-skills of this env (its sub-skills: "
+                             f"{list(task_names[1:])})")
 
-    @property
-    def relevance_columns(self) -> list[int]:
-        """Columns of info['relevance'] (sub-skills 1..4 in TASK_NAMES order) that distil."""
-        return [SUBSKILLS.index(s) for s in self.subskills]
+    def teacher_task_ids(self, task_names: tuple[str, ...] = TASK_NAMES) -> list[int]:
+        self.check_tasks(task_names)
+        return [task_names.index(s) for s in self.subskills]
+
+    def relevance_columns(self, task_names: tuple[str, ...] = TASK_NAMES) -> list[int]:
+        """Columns of info['relevance'] (the sub-skills, task ids 1.. in order) that distil."""
+        return [i - 1 for i in self.teacher_task_ids(task_names)]
 
 
 def distillation_loss(student_mean: torch.Tensor, student_log_std: torch.Tensor, teacher_mean: torch.Tensor,
@@ -114,9 +123,9 @@ def ssd_term(policy: RecurrentActorCritic, cfg: SSDConfig, student_mean: torch.T
     with torch.no_grad():
         t_mean, t_log_std = policy.evaluate_under_tasks(
             features[:, idx], tuple(h[:, idx] for h in hidden), episode_starts[:, idx],
-            torch.tensor(cfg.teacher_task_ids, device=device),
+            torch.tensor(cfg.teacher_task_ids(), device=device),
             None if prev_actions is None else prev_actions[:, idx])
-    w = relevance[:, idx][..., cfg.relevance_columns]
+    w = relevance[:, idx][..., cfg.relevance_columns()]
     loss, kl_sum, counts = distillation_loss(student_mean[:, idx], student_log_std[:, idx], t_mean, t_log_std, w,
                                              cfg.normalize, cfg.kl_reduction)
     return cfg.coef * loss, kl_sum, counts, int(idx.numel() * student_mean.shape[0])

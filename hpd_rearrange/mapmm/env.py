@@ -35,63 +35,25 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from .config import MapMMConfig
 from .generator import GENERATED_TASKS, generate_episode
 from .geometry import points_base_to_world, quat_from_yaw, rotation_error, world_to_base, wrap_angle
 from .kinematics import CARRY_POSITION, shared_arm
 from .local_map import MAP_CELLS, LocalMapper
 from .motion import MotionGenerator
 from .occupancy import BASE_RADIUS, GRID_RES, grid_shape, static_grid
-from .spec import CANVAS, GOAL_NAMES, MAIN_TASKS, MapEpisode
-from .tasks import FAILURE_LIMIT, MAPMM_TASK_NAMES, STALL_STEPS, RewardConfig
+from .spec import CANVAS, GOAL_NAMES, MapEpisode
+from .tasks import FAILURE_LIMIT, MAPMM_TASK_NAMES, STALL_STEPS
 
 MAX_BOXES = 32
 GOAL_REACHED_POS = 0.02  # m: achieved gripper within this of the goal pose ...
 GOAL_REACHED_ROT = 0.005  # ... and rotation error 1 − <q1,q2>² below this (≈ 8°)
 STATE_KEYS = {"joints": 7, "prev_action": 2, "ee_pose": 7, "ee_velocity": 6, "desired_pose": 7, "goal_pose": 7}
-
-
-@dataclass
-class MapMMConfig:
-    main_task: str = "task1"  # what "main" is: "task1" | "task2"
-    tasks: dict[str, int] = field(default_factory=lambda: {"main": 8})  # instances per MAPMM_TASK_NAMES entry
-    seed: int = 0  # the env's RNG (which training episode each reset draws)
-    episode_seed: int = 0  # seed family of the generated training episodes (evaluation sets use 1001/1002)
-    episode_pool: int = 100_000  # training episodes are indices 0..pool-1 of that family
-    max_episode_steps: int | None = None  # None: per episode, its gripper path at full speed + 300 steps
-    dt: float = 0.1
-    base_speed: float = 0.2
-    base_yaw_rate: float = 1.0
-    ee_speed: float = 0.1
-    ee_angular_speed: float = 0.3
-    ik_iters: int = 8
-    head_start_steps: int = 20  # N²M²'s head start: the desired gripper pose waits this long at the start
-    reward: RewardConfig = field(default_factory=RewardConfig)
-
-    def __post_init__(self) -> None:
-        if self.main_task not in MAIN_TASKS:
-            raise ValueError(f"mapmm.main_task: expected one of {MAIN_TASKS}, got {self.main_task!r}")
-        unknown = set(self.tasks) - set(MAPMM_TASK_NAMES)
-        if unknown:
-            raise ValueError(f"mapmm.tasks: unknown task names {sorted(unknown)} (known: {list(MAPMM_TASK_NAMES)})")
-        if any((not isinstance(v, int)) or v < 0 for v in self.tasks.values()):
-            raise ValueError(f"mapmm.tasks: counts must be integers ≥ 0, got {self.tasks}")
-        if sum(self.tasks.values()) == 0:
-            raise ValueError("mapmm.tasks: every task has 0 instances")
-        if self.main_task == "task1" and self.tasks.get("open", 0):
-            raise ValueError("mapmm.tasks: 'open' is a Task 2 sub-skill (Task 1 has no door)")
-        for name in ("dt", "base_speed", "base_yaw_rate", "ee_speed", "ee_angular_speed"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"mapmm.{name}: must be > 0, got {getattr(self, name)}")
-        if self.head_start_steps < 0:
-            raise ValueError(f"mapmm.head_start_steps: must be ≥ 0, got {self.head_start_steps}")
-        if self.ik_iters < 1 or self.episode_pool < 1:
-            raise ValueError("mapmm.ik_iters and mapmm.episode_pool must be ≥ 1")
 
 
 def _footprint_offsets(radius: float = BASE_RADIUS, spacing: float = GRID_RES) -> torch.Tensor:
@@ -145,6 +107,9 @@ class _Prepared:
 class MapMMVecEnv:
     """See the module docstring. `episodes`: play these (all rows must be main rows); row k plays
     episodes k, k + N, k + 2N, … in turn. Without it, rows draw generated episodes."""
+
+    # info entries a trainer averages over finished episodes (per task) for its logs
+    episode_stats = ("ik_failures", "base_collisions", "perfect")
 
     def __init__(self, cfg: MapMMConfig | None = None, episodes: list[MapEpisode] | None = None):
         self.cfg = cfg = cfg or MapMMConfig()

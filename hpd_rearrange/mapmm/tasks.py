@@ -42,8 +42,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-MAPMM_TASK_NAMES = ("main", "navigate", "avoid", "pick", "place", "open")
-MAPMM_SUBSKILLS = MAPMM_TASK_NAMES[1:]
+from ..contract import MAPMM_SUBSKILLS, MAPMM_TASK_NAMES
+
+__all__ = ["FAILURE_LIMIT", "MAPMM_SUBSKILLS", "MAPMM_TASK_NAMES", "STALL_STEPS", "RewardConfig", "subskills_of"]
+
 FAILURE_LIMIT = 20  # IK failures or base collisions that end an episode (the paper's threshold)
 STALL_STEPS = 50
 

@@ -307,7 +307,7 @@ class ActingPolicy:
     def act(self, obs: dict) -> np.ndarray:
         t = self._tensors(obs)
         if self.algo == "sac":
-            mean, _ = self.actor.dist(torch.cat([t[k].reshape(1, -1) for k in self.keys], dim=-1))
+            mean, _ = self.actor.dist(self.layout.flatten(t))
             return torch.tanh(mean)[0].numpy().astype(np.float32)
         out = self.net.step(t, self.hidden, self.start, self.task, self.prev if self.net.cfg.prev_action else None)
         self.hidden = out.hidden
@@ -362,19 +362,38 @@ def _acting_ppo(path: Path, ckpt: dict, arch: dict, obs_space, action_dim: int, 
                         net=net.eval().requires_grad_(False), layout=layout)
 
 
-def _acting_sac(path: Path, ckpt: dict, arch: dict, obs_space, action_dim: int, step) -> ActingPolicy:
-    from ..algos.sac import SquashedGaussianActor
+def load_sac_actor(path: Path | str, obs_space: gym.spaces.Dict, action_dim: int, ckpt: dict | None = None):
+    """(actor, FlatLayout) of a SAC checkpoint, for an env with `obs_space` and `action_dim`: the
+    checkpoint's observation spec and map encoder are compared with the env's first (a
+    difference is a CheckpointError naming the file, the field and both values)."""
+    from ..policy.sac_nets import FlatLayout, SquashedGaussianActor
 
-    env_keys = sorted(obs_space.spaces)
-    images = [k for k in env_keys if len(obs_space[k].shape) != 1]
-    env_spec = {"obs_keys": env_keys, "obs_dim": sum(int(np.prod(obs_space[k].shape)) for k in env_keys),
-                "action_dim": action_dim}
-    _compare(path, "observation spec", {k: arch.get(k) for k in ("obs_keys", "obs_dim", "action_dim")}, env_spec)
-    if images:
-        raise CheckpointError(f"{path}: a SAC checkpoint reads state vectors only; the env has images {images}")
+    path = Path(path)
+    ckpt = load_checkpoint(path) if ckpt is None else ckpt
+    require_algo(path, ckpt, "sac", "a SAC actor is needed")
+    arch = field(path, ckpt, "architecture")
+    try:
+        layout = FlatLayout.from_space(obs_space)
+    except ValueError as e:
+        raise CheckpointError(f"{path}: the evaluation env's observation space is unusable for a SAC actor: {e}") \
+            from None
+    env_spec = {"obs_keys": layout.signature()["obs_keys"], "obs_dim": layout.dim, "action_dim": action_dim,
+                "map": None if layout.map_key is None else {"key": layout.map_key, "shape": list(layout.map_shape)}}
+    _compare(path, "observation spec", {k: arch.get(k) for k in env_spec}, env_spec)
     hidden, log_std = arch.get("hidden"), arch.get("log_std")
     if not isinstance(hidden, list) or not isinstance(log_std, list) or len(log_std) != 2:
         raise CheckpointError(f"{path}: architecture fields 'hidden' / 'log_std' are {hidden!r} / {log_std!r}")
-    actor = SquashedGaussianActor(env_spec["obs_dim"], action_dim, hidden, *log_std)
+    net = {}
+    if layout.map_key is not None:
+        enc = arch.get("map_encoder")
+        if not isinstance(enc, dict) or set(enc) != {"channels", "features", "first_stride"}:
+            raise CheckpointError(f"{path}: architecture field 'map_encoder' is {enc!r}")
+        net = {"map_channels": enc["channels"], "map_features": enc["features"], "map_first_stride": enc["first_stride"]}
+    actor = SquashedGaussianActor(layout.dim, action_dim, hidden, *log_std, layout=layout, **net)
     load_weights(path, actor, field(path, ckpt, "agent", "actor"))
-    return ActingPolicy(path, "sac", step, tuple(env_keys), actor=actor.eval().requires_grad_(False))
+    return actor.eval().requires_grad_(False), layout
+
+
+def _acting_sac(path: Path, ckpt: dict, arch: dict, obs_space, action_dim: int, step) -> ActingPolicy:
+    actor, layout = load_sac_actor(path, obs_space, action_dim, ckpt)
+    return ActingPolicy(path, "sac", step, tuple(sorted(obs_space.spaces)), actor=actor, layout=layout)

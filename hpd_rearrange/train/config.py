@@ -15,6 +15,7 @@ from ..algos.sac import SACConfig
 from ..algos.spd import FinetuneConfig
 from ..algos.ssd import SSDConfig
 from ..envs.config import EnvConfig
+from ..mapmm.config import MapMMConfig
 from ..policy.config import PolicyConfig
 from ..toy_envs import ToyEnvConfig
 
@@ -40,9 +41,12 @@ class LogConfig:
 @dataclass
 class TrainConfig:
     algo: str = "ppo"  # "ppo" (recurrent PPO + SSD / SPD-PPO) | "sac" (SAC, SPD residual form)
-    env_kind: str = "maniskill"  # "maniskill": hpd_rearrange.envs.make_vector_env | "toy": pure-torch toy envs
+    # "maniskill": hpd_rearrange.envs.make_vector_env | "toy": pure-torch toy envs |
+    # "mapmm": the map-based system (hpd_rearrange.mapmm, its settings in `mapmm`; algo=sac)
+    env_kind: str = "maniskill"
     env: EnvConfig = field(default_factory=EnvConfig)
     toy_env: ToyEnvConfig = field(default_factory=ToyEnvConfig)
+    mapmm: MapMMConfig = field(default_factory=MapMMConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     ssd: SSDConfig = field(default_factory=SSDConfig)
@@ -60,8 +64,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ("ppo", "sac"):
             raise ValueError(f"algo: expected ppo or sac, got {self.algo!r}")
-        if self.env_kind not in ("maniskill", "toy"):
-            raise ValueError(f"env_kind: expected maniskill or toy, got {self.env_kind!r}")
+        if self.env_kind not in ("maniskill", "toy", "mapmm"):
+            raise ValueError(f"env_kind: expected maniskill, toy or mapmm, got {self.env_kind!r}")
+        if self.env_kind == "mapmm" and self.algo != "sac":
+            raise ValueError("env_kind=mapmm trains with algo=sac (the map-based system's learner, as in the paper)")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device: expected auto, cpu or cuda, got {self.device!r}")
         if self.total_steps < 1:

@@ -19,6 +19,18 @@ from ..io_utils import atomic_write_bytes, atomic_write_text
 from .config import LogConfig
 
 
+def episode_stat_means(by_task: dict[int, list[TrainingEpisode]], task_names: tuple[str, ...]
+                       ) -> dict[str, dict[str, float]]:
+    """{task: {stat: mean over its episodes}} of the episodes' env-specific `stats`."""
+    out: dict[str, dict[str, float]] = {}
+    for t, eps in by_task.items():
+        with_stats = [e.stats for e in eps if e.stats]
+        if with_stats:
+            keys = sorted(set().union(*with_stats))
+            out[task_names[t]] = {k: sum(float(s.get(k, 0.0)) for s in with_stats) / len(with_stats) for k in keys}
+    return out
+
+
 class TrainLogger:
     def __init__(self, cfg: LogConfig, task_names: tuple[str, ...], active_tasks: list[int], total_steps: int,
                  enabled: bool = True):
@@ -72,6 +84,9 @@ class TrainLogger:
         entry = {"step": step, "update": update, "steps_per_s": steps_per_s,
                  "success": recent,
                  "return": {self.task_names[t]: (sum(d) / len(d) if d else None) for t, d in self.returns.items()}}
+        stats = episode_stat_means(by_task, self.task_names)
+        if stats:
+            entry["episode_stats"] = stats  # means over the episodes finished since the last update
         self.history.append(entry)
         if not self.enabled:
             return
@@ -85,6 +100,8 @@ class TrainLogger:
                 w.add_scalar(f"episode/{name}/return", sum(e.ret for e in eps) / len(eps), step)
                 w.add_scalar(f"episode/{name}/success", sum(e.success for e in eps) / len(eps), step)
                 w.add_scalar(f"episode/{name}/length", sum(e.length for e in eps) / len(eps), step)
+                for key, value in stats.get(name, {}).items():
+                    w.add_scalar(f"episode/{name}/{key}", value, step)
             for name, value in recent.items():
                 if value is not None:
                     w.add_scalar(f"success_recent/{name}", value, step)

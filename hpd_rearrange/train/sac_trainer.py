@@ -2,8 +2,11 @@
 form (Eq. 5–8) or the Tab. II baselines, from a SAC prior checkpoint.
 
 The SAC policy is feed-forward, so it sees the flat concatenation of the state vectors
-(including the task one-hot: there are no teachers to hide it from). One process only —
-DD-PPO-style multi-process training is the recurrent-PPO path.
+(including the task one-hot) and, flattened, at most one [0, 1] map (`policy/sac_nets.FlatLayout`;
+the map-based system's local map, read by a conv encoder). SSD (`ssd.enabled`, Eq. 4) adds the
+distillation term to the actor loss on main-task samples, with w_i from `info["relevance"]`
+stored in the replay buffer. One process only — DD-PPO-style multi-process training is the
+recurrent-PPO path. `env_kind: mapmm` trains the map-based system (`hpd_rearrange.mapmm`).
 
 Checkpoints hold the agent, the replay buffer (`sac.checkpoint_buffer`), the env state (toy
 envs), the RNGs and the log interval in progress, so a resume continues exactly. SIGINT /
@@ -24,8 +27,9 @@ import torch
 from ..algos.rollout import TrainingEpisode, check_finite
 from ..algos.sac import SAC, ReplayBuffer, SquashedGaussianActor
 from ..config import to_dict
-from ..contract import TASK_NAMES
+from ..contract import MAPMM_TASK_NAMES, TASK_NAMES
 from ..io_utils import atomic_write_text
+from ..policy.sac_nets import FlatLayout
 from . import distributed as dist_utils
 from .checkpoint import (
     check_architecture,
@@ -70,6 +74,19 @@ def sac_resume_note(path: str, step: int, update: int, env_restored: bool, buffe
         "uninterrupted run would have"
 
 
+def sac_signature(layout: FlatLayout, action_dim: int, sac) -> dict:
+    """What a SAC checkpoint's actor needs from an env and a config (compared on resume, on a prior
+    and by the evaluator). The map entries appear only for observations with a map, so state-only
+    checkpoints keep their earlier signature."""
+    sig = {"algo": "sac", "obs_keys": layout.signature()["obs_keys"], "obs_dim": layout.dim,
+           "action_dim": action_dim, "hidden": list(sac.hidden), "log_std": [sac.min_log_std, sac.max_log_std]}
+    if layout.map_key is not None:
+        sig["map"] = {"key": layout.map_key, "shape": list(layout.map_shape)}
+        sig["map_encoder"] = {"channels": list(sac.map_channels), "features": sac.map_features,
+                              "first_stride": sac.map_first_stride}
+    return sig
+
+
 class SACTrainer:
     def __init__(self, cfg: TrainConfig, resume: str | None = None):
         self.cfg = cfg
@@ -80,29 +97,40 @@ class SACTrainer:
             torch.set_num_threads(cfg.torch_threads)
         self.device = self.info.device
         self.env = build_env(cfg, cfg.env)
-        check_env(self.env)
+        task_names = MAPMM_TASK_NAMES if cfg.env_kind == "mapmm" else TASK_NAMES
+        check_env(self.env, task_names)
         space = self.env.single_observation_space
-        images = [k for k, s in space.spaces.items() if len(s.shape) != 1]
-        if images:
-            raise ValueError(f"algo=sac needs env.obs_mode=state; the observation has images {images}")
+        try:
+            self.layout = FlatLayout.from_space(space)
+        except ValueError as e:
+            raise ValueError(f"algo=sac reads state vectors and at most one [0, 1] map (env.obs_mode=state for "
+                             f"the rearrangement tasks): {e}") from None
         self.obs_keys = sorted(space.spaces)
-        obs_dim = sum(int(space[k].shape[0]) for k in self.obs_keys)
+        obs_dim = self.layout.dim
         self.action_dim = int(self.env.single_action_space.shape[0])
         torch.manual_seed(cfg.seed)
         prior = None
+        net = cfg.sac.net_kwargs(self.layout)
         if cfg.finetune.active:
             weights = load_prior(cfg.finetune.prior, "sac", self.signature(obs_dim))
             prior = SquashedGaussianActor(obs_dim, self.action_dim, cfg.sac.hidden, cfg.sac.min_log_std,
-                                          cfg.sac.max_log_std)
+                                          cfg.sac.max_log_std, **net)
             load_weights(cfg.finetune.prior, prior, weights)
-        self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device)
-        self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed)
+        ssd = cfg.ssd if cfg.ssd.enabled else None
+        if ssd is not None:
+            ssd.check_tasks(task_names)
+        self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device, layout=self.layout,
+                         ssd=ssd, task_names=task_names)
+        self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed,
+                                   map_slice=self.layout.map_slice,
+                                   relevance_dim=len(task_names) - 1 if self.agent.ssd is not None else 0)
+        self.episode_stats = tuple(getattr(self.env, "episode_stats", ()))
         n = self.env.num_envs
         self.total_vsteps = max(1, math.ceil(cfg.total_steps / n))
         self.total_logs = max(1, math.ceil(self.total_vsteps / cfg.sac.log_interval))
         self.random_actions = torch.Generator().manual_seed(cfg.seed + 1)
         active = sorted(set(self.env.task_index.tolist()))
-        self.logger = TrainLogger(cfg.log, TASK_NAMES, active, self.total_vsteps * n)
+        self.logger = TrainLogger(cfg.log, task_names, active, self.total_vsteps * n)
         self.vstep = 0
         self.update = 0
         self.step = 0
@@ -110,6 +138,7 @@ class SACTrainer:
         self.episodes: list[TrainingEpisode] = []
         self.sums: dict[str, float] = {}
         self.count = 0
+        self.update_credit = 0.0  # fractional gradient steps carried to the next env step
         self.resumed_from = resume
         if resume:
             self._restore(resume, obs_dim)
@@ -118,12 +147,11 @@ class SACTrainer:
             self.obs = self._vec(self.env.reset(seed=cfg.env.seed))
 
     def signature(self, obs_dim: int) -> dict:
-        return {"algo": "sac", "obs_keys": self.obs_keys, "obs_dim": obs_dim, "action_dim": self.action_dim,
-                "hidden": list(self.cfg.sac.hidden), "log_std": [self.cfg.sac.min_log_std, self.cfg.sac.max_log_std]}
+        return sac_signature(self.layout, self.action_dim, self.cfg.sac)
 
     def _vec(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         check_finite(obs, "observation")
-        return torch.cat([obs[k].to(self.device, torch.float32) for k in self.obs_keys], dim=-1)
+        return self.layout.flatten(obs, self.device)
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: Path) -> None:
@@ -133,8 +161,8 @@ class SACTrainer:
             vstep=self.vstep, update=self.update, obs=self.obs,
             env=self.env.state_dict() if hasattr(self.env, "state_dict") else None, rng=rng_state(),
             random_actions=self.random_actions.get_state(),
-            pending={"episodes": [[e.task, e.ret, e.length, e.success] for e in self.episodes], "sums": self.sums,
-                     "count": self.count},
+            pending={"episodes": [[e.task, e.ret, e.length, e.success, e.stats] for e in self.episodes],
+                     "sums": self.sums, "count": self.count, "update_credit": self.update_credit},
             config=to_dict(self.cfg), logger=self.logger.state_dict())
 
     def _restore(self, path: str, obs_dim: int) -> None:
@@ -147,8 +175,10 @@ class SACTrainer:
         self.vstep = int(ckpt["vstep"])
         self.logger.load_state_dict(ckpt["logger"])
         pending = ckpt["pending"]
-        self.episodes = [TrainingEpisode(int(t), float(r), int(n), bool(s)) for t, r, n, s in pending["episodes"]]
+        self.episodes = [TrainingEpisode(int(e[0]), float(e[1]), int(e[2]), bool(e[3]), e[4] if len(e) > 4 else None)
+                         for e in pending["episodes"]]
         self.sums, self.count = dict(pending["sums"]), int(pending["count"])
+        self.update_credit = float(pending.get("update_credit", 0.0))
         restored = ckpt["env"] is not None and hasattr(self.env, "load_state_dict")
         if restored:
             self.env.load_state_dict(ckpt["env"])
@@ -201,20 +231,30 @@ class SACTrainer:
                         real_next = torch.where(done.unsqueeze(1), final, nxt)
                         ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
                                              info["episode_success"].cpu())
+                        extra = {k: info[k].cpu().float() for k in self.episode_stats}
                         for i in torch.nonzero(done).flatten().tolist():
+                            stats = {k: float(v[i]) for k, v in extra.items()} or None
                             self.episodes.append(TrainingEpisode(int(env.task_index[i]), float(ret[i]), int(length[i]),
-                                                               bool(succ[i])))
+                                                               bool(succ[i]), stats))
+                    rows = {}
+                    if self.agent.ssd is not None:
+                        rows["relevance"] = info["relevance"].to(self.device, torch.float32)
                     self.buffer.add(obs=self.obs, action=action, reward=reward,
                                     prior_reward=info["prior_reward"].to(self.device, torch.float32),
-                                    next_obs=real_next, terminal=terminated.to(self.device).float())
+                                    next_obs=real_next, terminal=terminated.to(self.device).float(), **rows)
                     self.obs = nxt
                     self.vstep += 1
                     self.step += n
                     session_steps += n
                     if self.step >= sac.learning_starts and self.buffer.size >= sac.batch_size:
-                        for _ in range(sac.updates_per_step):
+                        self.update_credit += sac.updates_per_step
+                        k_updates = int(self.update_credit)
+                        self.update_credit -= k_updates
+                        lr = self.agent.set_progress(self.step / cfg.total_steps)
+                        for _ in range(k_updates):
                             for k, v in self.agent.update(self.buffer.sample(sac.batch_size)).items():
                                 self.sums[k] = self.sums.get(k, 0.0) + v
+                            self.sums["lr"] = self.sums.get("lr", 0.0) + lr
                             self.count += 1
                     last = self.vstep == self.total_vsteps
                     saved = False

@@ -74,6 +74,10 @@ def build_env(cfg: TrainConfig, env_cfg: EnvConfig):
     """The vector env: the simulator's (imported here, lazily) or a toy one."""
     if cfg.env_kind == "toy":
         return make_toy_env(env_cfg, cfg.toy_env)
+    if cfg.env_kind == "mapmm":
+        from ..mapmm.env import MapMMVecEnv
+
+        return MapMMVecEnv(cfg.mapmm)
     try:
         from ..envs import make_vector_env
     except ImportError as e:
@@ -90,9 +94,9 @@ def build_env(cfg: TrainConfig, env_cfg: EnvConfig):
     return make_vector_env(env_cfg)
 
 
-def check_env(env) -> None:
-    if tuple(env.task_names) != TASK_NAMES:
-        raise ValueError(f"env.task_names {tuple(env.task_names)} differ from {TASK_NAMES}")
+def check_env(env, task_names: tuple[str, ...] = TASK_NAMES) -> None:
+    if tuple(env.task_names) != task_names:
+        raise ValueError(f"env.task_names {tuple(env.task_names)} differ from {task_names}")
     shape = tuple(env.single_action_space.shape)
     if len(shape) != 1:
         raise ValueError(f"env.single_action_space: expected a 1-D Box, got shape {shape}")
