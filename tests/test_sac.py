@@ -59,13 +59,24 @@ def test_sac_trainer_and_spd_from_a_sac_prior(tmp_path):
     prior_ckpt = prior_run / "checkpoints" / "last.pt"
     prior = load_checkpoint(prior_ckpt)
     assert prior["algo"] == "sac" and prior["buffer"]["size"] == 160
+    # Before any update (total_steps = learning_starts) π̂ is π; after updates π̂ has moved and
+    # the frozen prior has not.
+    start = tmp_path / "spd_start"
+    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={start}", "finetune.method=spd",
+                                          f"finetune.prior={prior_ckpt}", "total_steps=60"]))
+    at_start = load_checkpoint(start / "checkpoints" / "last.pt")
+    assert at_start["agent"]["updates"] == 0
     run = tmp_path / "spd"
     train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={run}", "finetune.method=spd",
-                                          f"finetune.prior={prior_ckpt}", "sac.lr=0.0"]))
+                                          f"finetune.prior={prior_ckpt}", "sac.lr=1e-2"]))
     spd = load_checkpoint(run / "checkpoints" / "last.pt")
-    for name, tensor in prior["agent"]["actor"].items():  # π̂ starts as π (lr 0 keeps it there)
-        assert torch.equal(tensor, spd["agent"]["actor"][name])
+    assert spd["agent"]["updates"] > 0
+    moved = []
+    for name, tensor in prior["agent"]["actor"].items():
+        assert torch.equal(tensor, at_start["agent"]["actor"][name])
         assert torch.equal(tensor, spd["agent"]["prior"][name])
+        moved.append(not torch.equal(tensor, spd["agent"]["actor"][name]))
+    assert all(moved)
     with pytest.raises(CheckpointError, match="hidden"):
         train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={tmp_path / 'x'}", "finetune.method=spd",
                                               f"finetune.prior={prior_ckpt}", "sac.hidden=[8]"]))

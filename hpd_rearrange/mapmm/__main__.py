@@ -1,4 +1,4 @@
-"""`python -m hpd_rearrange.mapmm {generate,stats,reference,draw,bench}` — the map-based system.
+"""`python -m hpd_rearrange.mapmm {generate,stats,reference,draw,bench,eval}` — the map-based system.
 
   generate --task {task1,task2} [--num 100] [--seed S] [--out PATH] [--pin]
       Generate an evaluation set (default: the shipped one, eval/mapmm/episodes/<task>.json.gz,
@@ -14,6 +14,12 @@
       --rollout plays the reference and draws its base path and failures; --mp4 also writes a video.
   bench [--envs 32 64 128 256] [--steps 200] [--task task1] [--threads 1]
       Env steps/s of MapMMVecEnv in one process with uniform random actions.
+  eval --task {task1,task2} --checkpoint A.pt [B.pt ...] [--name NAME] [--num N] [--stochastic]
+       [--out-dir DIR]
+      Score SAC checkpoints (one per training seed) on the pinned evaluation set: AIKF, ABC, TCR,
+      PSR per checkpoint and mean ± std over them, in Table I's layout; writes <DIR>/<task>.json
+      (records, metrics, each checkpoint's step and config, code version) and <DIR>/<task>.md.
+      Default DIR: runs/eval/mapmm/<name>.
 
 Bad arguments or input files: one line `error: ...` on stderr, exit status 2.
 """
@@ -176,6 +182,49 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_eval(args) -> int:
+    import torch
+
+    from ..eval.report import code_version
+    from ..train.checkpoint import CheckpointError
+    from .evaluate import CheckpointPolicy, play_episodes
+    from .metrics import episode_metrics, summarize_runs, table_markdown
+
+    torch.set_num_threads(args.threads)
+    name = args.name or Path(args.checkpoint[0]).resolve().parent.parent.name
+    out = Path(args.out_dir) if args.out_dir else Path("runs/eval/mapmm") / name.replace(" ", "_").replace("/", "_")
+    try:
+        policies = [CheckpointPolicy(c, stochastic=args.stochastic, seed=k) for k, c in enumerate(args.checkpoint)]
+    except CheckpointError as e:
+        return cli_error(e)
+    ds = load_eval_set(args.task)
+    eps = ds.episodes[:args.num] if args.num else ds.episodes
+    runs, per = [], []
+    t0 = time.time()
+    for path, pol in zip(args.checkpoint, policies, strict=True):
+        recs = play_episodes(eps, args.task, pol, num_envs=args.envs, progress=True, desc=Path(path).name)
+        m = episode_metrics(recs)
+        runs.append(recs)
+        per.append({"checkpoint": str(path), "step": pol.info["step"], "metrics": m, "episodes": recs,
+                    "config": pol.info["config"]})
+        print(f"{path}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%")
+    summary = summarize_runs(runs)
+    reduced = len(eps) < len(ds.episodes)
+    doc = {"name": name, "task": args.task, "set": str(eval_set_path(args.task)), "episodes": len(eps),
+           "reduced": reduced, "stochastic": args.stochastic, "seconds": round(time.time() - t0, 1),
+           "summary": summary, "runs": per, "code": code_version()}
+    label = name + (f" ({len(runs)} seed{'s' if len(runs) != 1 else ''})" if len(runs) != 3 else "")
+    md = (f"# Map-based system: {name} on {args.task}\n\n"
+          f"{len(eps)} episodes of the pinned {args.task} set{' (reduced)' if reduced else ''}, "
+          f"{'stochastic' if args.stochastic else 'deterministic'} actions, mean ± std over {len(runs)} "
+          f"checkpoint(s) (training seeds).\n\n" + table_markdown({label: {args.task: summary}}, (args.task,)))
+    atomic_write_text(out / f"{args.task}.json", json.dumps(doc, indent=1) + "\n")
+    atomic_write_text(out / f"{args.task}.md", md)
+    print(md)
+    print(f"wrote {out / f'{args.task}.json'} and {out / f'{args.task}.md'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = CliParser(prog="python -m hpd_rearrange.mapmm", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -204,10 +253,19 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--steps", type=positive_int, default=200)
     b.add_argument("--task", choices=MAIN_TASKS, default="task1")
     b.add_argument("--threads", type=positive_int, default=1)
+    e = sub.add_parser("eval", help="score SAC checkpoints on an evaluation set (Table I layout)")
+    e.add_argument("--task", choices=MAIN_TASKS, required=True)
+    e.add_argument("--checkpoint", nargs="+", required=True, help="one checkpoint per training seed")
+    e.add_argument("--name", default=None, help="row name (default: the first checkpoint's run folder)")
+    e.add_argument("--num", type=positive_int, default=None, help="only the first N episodes (a reduced run)")
+    e.add_argument("--envs", type=positive_int, default=100)
+    e.add_argument("--stochastic", action="store_true", help="sample actions instead of tanh(mean)")
+    e.add_argument("--out-dir", type=output_dir, default=None)
+    e.add_argument("--threads", type=positive_int, default=1)
     args = p.parse_args(argv)
     try:
         return {"generate": _cmd_generate, "stats": _cmd_stats, "reference": _cmd_reference, "draw": _cmd_draw,
-                "bench": _cmd_bench}[args.cmd](args)
+                "bench": _cmd_bench, "eval": _cmd_eval}[args.cmd](args)
     except (SpecError, ValueError) as e:
         return cli_error(e)
 

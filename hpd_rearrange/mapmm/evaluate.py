@@ -1,0 +1,88 @@
+"""Scoring base policies of the map-based system on its pinned evaluation sets, in Table I's layout.
+
+A policy is anything with `act(obs, env) -> (N, 2) action tensor` for a `MapMMVecEnv` playing
+fixed episodes on its main rows. `play_episodes` plays every episode once (rows run in parallel,
+`num_envs` at a time) and returns one record per episode: episode id, IK failures, base
+collisions, completed, length and return — the input of `metrics.episode_metrics`.
+
+Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
+main task's id (`--stochastic` samples instead). The env and a deterministic policy are
+deterministic, so the spread of a Table I cell comes from training seeds: pass one checkpoint
+per seed and the cell is mean ± std over them (population std, as `metrics.summarize_runs`).
+Checkpoints load with `weights_only=True` and are checked against the env's observation layout
+before any weight is read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import torch
+
+from .config import MapMMConfig
+from .env import MapMMVecEnv
+from .spec import MapEpisode
+
+Policy = Callable[[dict[str, torch.Tensor], MapMMVecEnv], torch.Tensor]
+
+
+class CheckpointPolicy:
+    """A SAC checkpoint's actor acting on the main task (task id 0 is what the env observes on main rows)."""
+
+    def __init__(self, path: str | Path, stochastic: bool = False, seed: int = 0):
+        from ..train.checkpoint import describe, load_checkpoint, load_sac_actor
+
+        probe = MapMMVecEnv(MapMMConfig(tasks={"main": 1}))
+        self.path = Path(path)
+        ckpt = load_checkpoint(self.path)
+        self.actor, self.layout = load_sac_actor(self.path, probe.single_observation_space, 2, ckpt)
+        self.info = describe(self.path, ckpt)
+        self.stochastic = stochastic
+        self.generator = torch.Generator().manual_seed(seed)
+
+    @torch.no_grad()
+    def __call__(self, obs: dict[str, torch.Tensor], env: MapMMVecEnv) -> torch.Tensor:
+        mean, log_std = self.actor.dist(self.layout.flatten(obs))
+        if not self.stochastic:
+            return torch.tanh(mean)
+        noise = torch.randn(mean.shape, generator=self.generator)
+        return torch.tanh(mean + log_std.exp() * noise)
+
+
+def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy, num_envs: int | None = None,
+                  progress: bool = False, desc: str = "eval") -> list[dict]:
+    """Every episode once; records in the episodes' order."""
+    if not episodes:
+        raise ValueError("play_episodes: no episodes")
+    records: list[dict | None] = [None] * len(episodes)
+    num_envs = min(num_envs or len(episodes), len(episodes))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(episodes), desc=desc, dynamic_ncols=True)
+    for start in range(0, len(episodes), num_envs):
+        chunk = list(episodes[start:start + num_envs])
+        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}), episodes=chunk)
+        obs = env.reset(seed=0)
+        live = torch.ones(len(chunk), dtype=torch.bool)
+        while live.any():
+            action = policy(obs, env)
+            if action.shape != (len(chunk), 2):
+                raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected {(len(chunk), 2)}")
+            obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
+            done = (term | trunc) & live
+            for r in done.nonzero().flatten().tolist():
+                records[start + r] = {"episode_id": chunk[r].episode_id, "ik_failures": int(info["ik_failures"][r]),
+                                      "base_collisions": int(info["base_collisions"][r]),
+                                      "completed": bool(info["success"][r]),
+                                      "length": int(info["episode_length"][r]),
+                                      "return": round(float(info["episode_return"][r]), 4)}
+                if bar is not None:
+                    bar.update(1)
+            live &= ~done
+        env.close()
+    if bar is not None:
+        bar.close()
+    return [r for r in records if r is not None]

@@ -1,0 +1,225 @@
+"""SAC with a map observation and with SSD: the flat layout, the uint8 map columns of the replay
+buffer, Eq. 4's term in the actor loss, the lr schedule and fractional update ratio, and the
+map-based system's training / evaluation path end to end (tiny sizes)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from hpd_rearrange.algos.sac import SAC, Batch, ReplayBuffer, SACConfig
+from hpd_rearrange.algos.ssd import SSDConfig
+from hpd_rearrange.config import load_config
+from hpd_rearrange.contract import MAPMM_TASK_NAMES
+from hpd_rearrange.policy import distributions as D
+from hpd_rearrange.policy.sac_nets import FlatLayout
+from hpd_rearrange.train import TrainConfig, train
+from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint
+from tests.toy_envs import one_thread
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
+
+
+def _space(map_high: float = 1.0, maps: int = 1) -> gym.spaces.Dict:
+    s = {"b_vec": gym.spaces.Box(-1, 1, (3,), np.float32), "task_id": gym.spaces.Box(0, 1, (6,), np.float32),
+         "a_vec": gym.spaces.Box(-1, 1, (2,), np.float32)}
+    for k in range(maps):
+        s[f"map{k}"] = gym.spaces.Box(0.0, map_high, (1, 8, 8), np.float32)
+    return gym.spaces.Dict(s)
+
+
+def test_flat_layout_orders_vectors_then_the_map():
+    lay = FlatLayout.from_space(_space())
+    assert lay.vector_keys == ("a_vec", "b_vec", "task_id") and lay.dim == 2 + 3 + 6 + 64
+    assert lay.map_slice == slice(11, 75) and lay.task_slice == slice(5, 11)
+    obs = {"a_vec": torch.tensor([[1.0, 2.0]]), "b_vec": torch.tensor([[3.0, 4.0, 5.0]]),
+           "task_id": torch.eye(6)[[2]], "map0": torch.arange(64.0).view(1, 1, 8, 8) / 64}
+    flat = lay.flatten(obs)
+    assert flat[0, :5].tolist() == [1, 2, 3, 4, 5] and flat[0, 5:11].tolist() == [0, 0, 1, 0, 0, 0]
+    torch.testing.assert_close(flat[0, 11:], torch.arange(64.0) / 64)
+    with pytest.raises(ValueError, match="at most one map"):
+        FlatLayout.from_space(_space(maps=2))
+    with pytest.raises(ValueError, match=r"values in \[0, 1\]"):
+        FlatLayout.from_space(_space(map_high=5.0))
+
+
+def test_replay_buffer_stores_the_map_as_uint8_and_the_relevance():
+    lay = FlatLayout.from_space(_space())
+    buf = ReplayBuffer(10, lay.dim, 2, map_slice=lay.map_slice, relevance_dim=5)
+    assert buf.data["obs_map"].dtype == torch.uint8 and buf.data["obs"].shape == (10, 11)
+    obs = torch.rand(4, lay.dim)
+    rel = torch.eye(5)[[0, 1, 2, 3]]
+    buf.add(obs=obs, action=torch.zeros(4, 2), reward=torch.arange(4.0), prior_reward=torch.zeros(4),
+            next_obs=obs + 0.0, terminal=torch.zeros(4), relevance=rel)
+    b = buf.sample(64)
+    idx = b.reward.long()
+    torch.testing.assert_close(b.obs[:, :11], obs[idx, :11])  # vectors exact
+    assert (b.obs[:, 11:] - obs[idx, 11:]).abs().max() <= 0.5 / 255 + 1e-6  # the map to 1/255
+    torch.testing.assert_close(b.relevance, rel[idx])
+    state = buf.state_dict()
+    other = ReplayBuffer(10, lay.dim, 2, map_slice=lay.map_slice, relevance_dim=5)
+    other.load_state_dict(state)
+    assert torch.equal(other.data["obs_map"], buf.data["obs_map"])
+    with pytest.raises(ValueError, match="lacks"):
+        ReplayBuffer(10, lay.dim, 2, map_slice=lay.map_slice, relevance_dim=0).load_state_dict(
+            {**state, "data": {k: v for k, v in state["data"].items() if k != "obs_map"}})
+
+
+def _agent(coef: float = 0.05, subskills=("navigate", "pick"), **sac) -> tuple[SAC, FlatLayout]:
+    lay = FlatLayout.from_space(_space())
+    cfg = SACConfig(hidden=[32], map_channels=[4, 4, 4], map_features=16, batch_size=8, **sac)
+    agent = SAC(lay.dim, 2, cfg, layout=lay, ssd=SSDConfig(coef=coef, subskills=list(subskills)),
+                task_names=MAPMM_TASK_NAMES)
+    return agent, lay
+
+
+def _batch(lay: FlatLayout, tasks: list[int], relevance: torch.Tensor) -> Batch:
+    n = len(tasks)
+    obs = torch.rand(n, lay.dim)
+    obs[:, lay.task_slice] = torch.eye(6)[tasks]
+    return Batch(obs, torch.rand(n, 2) * 2 - 1, torch.zeros(n), torch.zeros(n), obs.clone(), torch.zeros(n), relevance)
+
+
+def test_ssd_term_is_eq4_on_main_samples_only():
+    torch.manual_seed(0)
+    agent, lay = _agent(coef=1.0)
+    # rows 0-2 main (task 0), row 3 a navigate row; relevance columns: navigate 0, avoid 1, pick 2, ...
+    rel = torch.tensor([[1.0, 0, 0, 0, 0], [0, 0, 1, 0, 0], [0, 1, 0, 0, 0], [1, 0, 1, 0, 0]])
+    b = _batch(lay, [0, 0, 0, 1], rel)
+    x = agent.actor.encoder(b.obs)
+    mean, log_std = agent.actor.heads(x)
+    loss, stats = agent.ssd_loss(x, b.obs, mean, log_std, b.relevance)
+    with torch.no_grad():
+        t_mean, t_std = agent.actor.dist_under_tasks(b.obs, [1, 3])  # navigate, pick teachers
+    kl = lambda i, k: D.kl(mean[i:i + 1], log_std[i:i + 1], t_mean[k, i:i + 1], t_std[k, i:i + 1]).sum()  # noqa: E731
+    # row 0: navigate relevant; row 1: pick relevant; row 2: only "avoid", which is not distilled
+    expected = (kl(0, 0) + kl(1, 1)) / 3
+    torch.testing.assert_close(loss, expected)
+    assert stats["ssd/active_navigate"] == pytest.approx(1 / 3) and stats["ssd/main_fraction"] == 0.75
+    # the sub-skill row's relevance is ignored, and the teachers carry no gradient
+    b.relevance[3] = torch.tensor([1.0, 1, 1, 1, 1])
+    loss2, _ = agent.ssd_loss(x, b.obs, mean, log_std, b.relevance)
+    torch.testing.assert_close(loss2, expected)
+    loss2.backward()
+    assert t_mean.grad_fn is None
+
+
+def test_ssd_pulls_the_main_branch_toward_the_teacher():
+    """Only the first layer's main-task input column learns (the teacher's outputs, which see a 0
+    there, stay fixed): the SSD term alone must bring the main branch to the teacher."""
+    torch.manual_seed(1)
+    agent, lay = _agent(coef=1.0, subskills=("navigate",))
+    first_layer = agent.actor.trunk[0][0]
+    main_col = lay.task_slice.start
+    mask = torch.zeros_like(first_layer.weight)
+    mask[:, main_col] = 1.0
+    first_layer.weight.register_hook(lambda g: g * mask)
+    opt = torch.optim.Adam([first_layer.weight], lr=1e-2)
+    b = _batch(lay, [0] * 16, torch.tensor([[1.0, 0, 0, 0, 0]]).repeat(16, 1))
+
+    def ssd() -> torch.Tensor:
+        x = agent.actor.encoder(b.obs)
+        mean, log_std = agent.actor.heads(x)
+        return agent.ssd_loss(x, b.obs, mean, log_std, b.relevance)[0]
+
+    with torch.no_grad():
+        first_layer.weight[:, main_col] += 1.0  # make the main branch differ from the teacher
+        teacher_before = agent.actor.dist_under_tasks(b.obs, [1])[0]
+    first = float(ssd().detach())
+    for _ in range(200):
+        opt.zero_grad()
+        ssd().backward()
+        opt.step()
+    with torch.no_grad():
+        torch.testing.assert_close(agent.actor.dist_under_tasks(b.obs, [1])[0], teacher_before)
+    assert first > 0.01 and float(ssd().detach()) < 0.1 * first
+
+
+def test_lr_decays_linearly_and_fractional_update_ratios_accumulate(tmp_path):
+    agent, _ = _agent(lr=1e-3, lr_final=1e-5)
+    assert agent.set_progress(0.0) == pytest.approx(1e-3)
+    assert agent.set_progress(0.5) == pytest.approx(0.5 * (1e-3 + 1e-5))
+    assert agent.set_progress(2.0) == pytest.approx(1e-5)
+    assert agent.critic_opt.param_groups[0]["lr"] == pytest.approx(1e-5)
+    # the toy navigate env, 4 envs, 0.25 updates per vector step: one update per 4 vector steps
+    run = tmp_path / "frac"
+    summary = train(load_config(TrainConfig, None, [
+        "algo=sac", "env_kind=toy", "env.tasks={navigate: 4}", "sac.hidden=[16]", "sac.batch_size=16",
+        "sac.learning_starts=16", "sac.log_interval=10", "sac.updates_per_step=0.25", "sac.lr_final=0.0",
+        "log.progress=false", "log.tensorboard=false", "total_steps=160", f"log.run_dir={run}"]))
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    # 40 vector steps, learning from the 4th (16 env steps): 37 steps × 0.25 → 9 updates
+    assert ckpt["agent"]["updates"] == 9, ckpt["agent"]["updates"]
+    assert summary["steps"] == 160
+
+
+MAPMM_TINY = ["--config", "mapmm_task1_ssd", "mapmm.tasks={main: 2, navigate: 1, pick: 1}",
+              "ssd.subskills=[navigate, pick]", "sac.hidden=[16]", "sac.map_channels=[2, 2, 2]",
+              "sac.map_features=8", "sac.batch_size=16", "sac.learning_starts=32", "sac.updates_per_step=0.5",
+              "sac.log_interval=8", "sac.buffer_size=1000", "log.progress=false", "log.tensorboard=false",
+              "total_steps=96", "log.checkpoint_every=1"]
+
+
+def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
+    from hpd_rearrange.mapmm.__main__ import main as mapmm_main
+    from hpd_rearrange.train.__main__ import main as train_main
+
+    run = tmp_path / "run"
+    assert train_main([*MAPMM_TINY, f"log.run_dir={run}", "total_steps=64"]) == 0
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ckpt["architecture"]["map"] == {"key": "local_map", "shape": [1, 30, 30]}
+    assert ckpt["buffer"]["data"]["obs_map"].dtype == torch.uint8 and "relevance" in ckpt["buffer"]["data"]
+    assert train_main(["--resume", str(run / "checkpoints" / "last.pt"), "total_steps=96"]) == 0
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 96
+    hist = json.loads((run / "history.json").read_text())
+    assert [h["step"] for h in hist][-1] == 96
+
+    out = tmp_path / "eval"
+    assert mapmm_main(["eval", "--task", "task1", "--checkpoint", str(run / "checkpoints" / "last.pt"),
+                       "--num", "2", "--out-dir", str(out), "--name", "tiny"]) == 0
+    doc = json.loads((out / "task1.json").read_text())
+    assert doc["episodes"] == 2 and doc["reduced"] and len(doc["runs"][0]["episodes"]) == 2
+    assert set(doc["summary"]) >= {"AIKF", "ABC", "TCR", "PSR"} and doc["runs"][0]["step"] == 96
+    assert "| tiny (1 seed) |" in (out / "task1.md").read_text()
+
+    # a checkpoint with another map encoder, and a foreign (rearrangement) checkpoint: one error line
+    capsys.readouterr()
+    other = tmp_path / "other"
+    assert train_main([*MAPMM_TINY, f"log.run_dir={other}", "total_steps=32", "sac.map_channels=[3, 2, 2]"]) == 0
+    with pytest.raises(CheckpointError, match="map_encoder|weights do not fit"):
+        from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+
+        ck = load_checkpoint(other / "checkpoints" / "last.pt")
+        ck["architecture"]["map_encoder"]["channels"] = [2, 2, 2]
+        torch.save(ck, tmp_path / "lying.pt")
+        CheckpointPolicy(tmp_path / "lying.pt")
+    toy = tmp_path / "toy"
+    train(load_config(TrainConfig, None, ["algo=sac", "env_kind=toy", "env.tasks={navigate: 2}", "sac.hidden=[8]",
+                                          "sac.batch_size=8", "sac.learning_starts=8", "sac.log_interval=4",
+                                          "log.progress=false", "log.tensorboard=false", "total_steps=16",
+                                          f"log.run_dir={toy}"]))
+    capsys.readouterr()
+    assert mapmm_main(["eval", "--task", "task1", "--checkpoint", str(toy / "checkpoints" / "last.pt"),
+                       "--num", "1", "--out-dir", str(tmp_path / "e2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "observation spec" in err[0]
+    assert not (tmp_path / "e2").exists()
+
+
+def test_mapmm_config_errors_name_the_field():
+    from hpd_rearrange.config import ConfigError
+
+    with pytest.raises(ConfigError, match="algo=sac"):
+        load_config(TrainConfig, None, ["env_kind=mapmm", "algo=ppo"])
+    with pytest.raises(ConfigError, match="mapmm.tasks"):
+        load_config(TrainConfig, None, ["env_kind=mapmm", "algo=sac", "mapmm.tasks={main: 2, juggle: 1}"])
+    with pytest.raises(ConfigError, match="sac.updates_per_step"):
+        load_config(TrainConfig, None, ["algo=sac", "sac.updates_per_step=0"])
