@@ -187,3 +187,30 @@ def test_contract_keys_spaces_relevance_and_auto_reset():
     env.close()
     with pytest.raises(RuntimeError, match="after close"):
         env.step(torch.zeros(4, 2))
+
+
+def test_end_to_end_mode_moves_the_arm_by_the_action_and_counts_tracking_misses():
+    ep = one_room(start=(2.0, 4.0, 0.0), goals=(far_goal(6.5, 4.0),))
+    env, obs = _env(ep, action_mode="joint")
+    assert env.single_action_space.shape == (9,) and obs["prev_action"].shape == (1, 9)
+    q0 = env.q.clone()
+    a = torch.zeros(1, 9)
+    a[0, 2 + 3] = 0.5  # forearm roll at half speed
+    _, _, _, _, info = env.step(a)
+    expected = q0.clone()
+    expected[0, 3] += 0.5 * env.cfg.joint_speed * env.cfg.dt
+    torch.testing.assert_close(env.q, expected)
+    # a still arm and base: the desired pose runs away and every step past the tolerance fails
+    fails = []
+    for _ in range(300):
+        _, _, term, trunc, info = env.step(torch.zeros(1, 9))
+        fails.append(bool(info["ik_failure"][0]))
+        if bool((term | trunc)[0]):
+            break
+    assert sum(fails) == FAILURE_LIMIT and fails[-1] and not fails[0]
+    with pytest.raises(ValueError, match="arm joint 2 velocity"):
+        bad = torch.zeros(1, 9)
+        bad[0, 4] = float("nan")
+        env.step(bad)
+    with pytest.raises(ValueError, match="action_mode"):
+        MapMMConfig(action_mode="torque")

@@ -133,7 +133,7 @@ def test_shipped_configs_load_and_never_train_on_evaluation_splits():
         assert required in names
     for name in names:
         cfg = load_config(TrainConfig, resolve_config(name))
-        assert cfg.env.episodes == "train", name
+        assert cfg.env.episodes == "train", name  # (unused by env_kind mapmm: see below)
     cfg = {n: load_config(TrainConfig, resolve_config(n)) for n in names}
     assert cfg["ssd_easy"].env.difficulty == "easy" and cfg["ssd_easy"].ssd.enabled
     assert cfg["ssd_easy"].env.obs_mode == "depth" and cfg["ssd_easy"].policy.hidden_size == 512
@@ -145,6 +145,20 @@ def test_shipped_configs_load_and_never_train_on_evaluation_splits():
     assert paper.policy.resnet == "resnet50" and paper.total_steps == 475_000_000
     assert (paper.ppo.lr, paper.ppo.lr_final, paper.ppo.lr_schedule) == (3e-4, 0.0, "linear")
     assert (paper.policy.hidden_size, paper.policy.num_layers) == (512, 2)
+    # The map-based system's Table I configs: one SAC setting and budget for every method, training
+    # episodes of another seed family than the pinned evaluation sets'.
+    from hpd_rearrange.mapmm.spec import EVAL_SEEDS
+
+    mapmm = {n: c for n, c in cfg.items() if c.env_kind == "mapmm"}
+    assert {"mapmm_task1_ssd", "mapmm_task1_n2m2", "mapmm_task1_e2e", "mapmm_task2_ssd", "mapmm_task2_n2m2",
+            "mapmm_task2_e2e"} <= set(mapmm)
+    for n, c in mapmm.items():
+        assert c.mapmm.episode_seed not in EVAL_SEEDS.values(), n
+        assert c.sac == mapmm["mapmm_task1_ssd"].sac and c.total_steps == 1_000_000, n
+        assert sum(c.mapmm.tasks.values()) == 64 and c.mapmm.main_task == n.split("_")[1], n
+        assert c.ssd.enabled == n.endswith("_ssd") and (c.mapmm.action_mode == "joint") == n.endswith("_e2e"), n
+    assert (mapmm["mapmm_task1_ssd"].sac.lr, mapmm["mapmm_task1_ssd"].sac.lr_final) == (1e-4, 1e-6)
+    assert mapmm["mapmm_task1_ssd"].ssd.coef == 0.05 and mapmm["mapmm_task1_ssd"].sac.batch_size == 256
     # The no-argument run: SSD in state mode, a few minutes on a CPU.
     default = TrainConfig()
     assert default.ssd.enabled and default.env.obs_mode == "state" and default.env_kind == "maniskill"

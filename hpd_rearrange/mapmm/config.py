@@ -24,6 +24,12 @@ class MapMMConfig:
     ee_angular_speed: float = 0.3
     ik_iters: int = 8
     head_start_steps: int = 20  # N²M²'s head start: the desired gripper pose waits this long at the start
+    # "ee": the policy commands the base (2-D), the IK moves the arm (the paper's system);
+    # "joint": End-to-End (Tab. I's baseline): the policy also outputs the 7 arm joint velocities
+    # (9-D action, ≤ joint_speed rad/s each) and no IK runs; a step whose gripper misses the
+    # desired pose by the IK tolerance, or whose arm would collide, counts as an IK failure.
+    action_mode: str = "ee"
+    joint_speed: float = 1.0
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
@@ -38,7 +44,9 @@ class MapMMConfig:
             raise ValueError("mapmm.tasks: every task has 0 instances")
         if self.main_task == "task1" and self.tasks.get("open", 0):
             raise ValueError("mapmm.tasks: 'open' is a Task 2 sub-skill (Task 1 has no door)")
-        for name in ("dt", "base_speed", "base_yaw_rate", "ee_speed", "ee_angular_speed"):
+        if self.action_mode not in ("ee", "joint"):
+            raise ValueError(f"mapmm.action_mode: expected ee or joint, got {self.action_mode!r}")
+        for name in ("dt", "base_speed", "base_yaw_rate", "ee_speed", "ee_angular_speed", "joint_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"mapmm.{name}: must be > 0, got {getattr(self, name)}")
         if self.head_start_steps < 0:

@@ -1,7 +1,9 @@
 """`MapMMVecEnv`: the paper's map-based mobile-manipulation system as a batched, kinematic,
 pure-torch (CPU) multi-task vector env, with the contract of `hpd_rearrange.toy_envs`.
 
-The policy drives only Fetch's base: action (N, 2) in [-1, 1] = (forward velocity, yaw rate),
+The policy drives only Fetch's base: action (N, 2) in [-1, 1] = (forward velocity, yaw rate)
+(`action_mode: joint`, the End-to-End baseline: (N, 9), the 7 arm joint velocities after them,
+no IK; see `MapMMConfig`),
 scaled by `base_speed` (0.2 m/s) and `base_yaw_rate` (1.0 rad/s), N²M²'s diff-drive ranges; the
 base pose is integrated over `dt` = 0.1 s. Each step the end-effector motion generator
 (`motion.py`) moves the desired gripper pose toward the current goal (after a head start of
@@ -43,7 +45,7 @@ import torch
 from .config import MapMMConfig
 from .generator import GENERATED_TASKS, generate_episode
 from .geometry import points_base_to_world, quat_from_yaw, rotation_error, world_to_base, wrap_angle
-from .kinematics import CARRY_POSITION, shared_arm
+from .kinematics import CARRY_POSITION, IK_POS_TOL, IK_ROT_TOL, shared_arm
 from .local_map import MAP_CELLS, LocalMapper
 from .motion import MotionGenerator
 from .occupancy import BASE_RADIUS, GRID_RES, grid_shape, static_grid
@@ -132,7 +134,10 @@ class MapMMVecEnv:
         spaces["task_id"] = gym.spaces.Box(0.0, 1.0, (len(MAPMM_TASK_NAMES),), np.float32)
         spaces["local_map"] = gym.spaces.Box(0.0, 1.0, (1, MAP_CELLS, MAP_CELLS), np.float32)
         self.single_observation_space = gym.spaces.Dict(spaces)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_dim = 2 if cfg.action_mode == "ee" else 9
+        spaces["prev_action"] = gym.spaces.Box(-np.inf, np.inf, (self.action_dim,), np.float32)
+        self.single_observation_space = gym.spaces.Dict(spaces)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self.arm = shared_arm()
         self.q_carry = self.arm.carry_joints()
         self.mapper = LocalMapper(CANVAS)
@@ -153,7 +158,7 @@ class MapMMVecEnv:
         self.goal_index = torch.zeros(n, dtype=torch.long)
         self.base = torch.zeros(n, 3)
         self.q = self.q_carry.expand(n, -1).clone()
-        self.prev_action = torch.zeros(n, 2)
+        self.prev_action = torch.zeros(n, self.action_dim)
         self.ik_failures = torch.zeros(n, dtype=torch.long)
         self.base_collisions = torch.zeros(n, dtype=torch.long)
         self.stall = torch.zeros(n, dtype=torch.long)
@@ -259,11 +264,11 @@ class MapMMVecEnv:
     def step(self, action):
         self._check_open()
         action = torch.as_tensor(action, dtype=torch.float32)
-        if action.shape != (self.num_envs, 2):
-            raise ValueError(f"step(): action shape {tuple(action.shape)}, expected {(self.num_envs, 2)}")
+        if action.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"step(): action shape {tuple(action.shape)}, expected {(self.num_envs, self.action_dim)}")
         if not torch.isfinite(action).all():
             env, dim = torch.nonzero(~torch.isfinite(action))[0].tolist()
-            name = ("forward velocity", "yaw rate")[dim]
+            name = ("forward velocity", "yaw rate", *(f"arm joint {k} velocity" for k in range(7)))[dim]
             raise ValueError(f"step(): non-finite action {float(action[env, dim])} at env {env}, dim {dim} ({name})")
         a = action.clamp(-1.0, 1.0)
         cfg, rc = self.cfg, self.cfg.reward
@@ -280,14 +285,20 @@ class MapMMVecEnv:
         self.motion.step(active=self.t >= cfg.head_start_steps)
         desired_b = world_to_base(self.base, self.motion.desired)
         # 3. IK from the current joints; reject solutions in collision.
-        q_new, _, _, ok = self.arm.solve(desired_b[:, :3], desired_b[:, 3:], self.q, iters=cfg.ik_iters)
+        if cfg.action_mode == "ee":
+            q_new, _, _, ok = self.arm.solve(desired_b[:, :3], desired_b[:, 3:], self.q, iters=cfg.ik_iters)
+        else:  # End-to-End: the policy's joint velocities, within the joint limits
+            q_new = (self.q + a[:, 2:] * cfg.joint_speed * cfg.dt).clamp(self.arm.lower, self.arm.upper)
+            ok = torch.ones(n, dtype=torch.bool)
         arm_hit = self._arm_collides(q_new)
         accept = ok & ~arm_hit
         self.q = torch.where(accept.unsqueeze(1), q_new, self.q)
-        ik_failure = ~accept
         self._update_achieved()
         miss_d = (self._achieved[:, :3] - desired_b[:, :3]).norm(dim=-1)
         miss_r = rotation_error(self._achieved[:, 3:], desired_b[:, 3:])
+        if cfg.action_mode == "joint":  # the same tolerance the IK's failure rule uses
+            accept = accept & (miss_d <= IK_POS_TOL) & (miss_r <= IK_ROT_TOL)
+        ik_failure = ~accept
         # 4. The door follows the gripper while it is being opened.
         code = self.goal_codes[rows, self.goal_index]
         opening = self.has_door & (code == GOAL_NAMES.index("door_open")) & accept
