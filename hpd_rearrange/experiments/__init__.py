@@ -1,0 +1,1 @@
+"""The experiment suites of the map-based system: Tables I, II and IV (plan, queue, report)."""

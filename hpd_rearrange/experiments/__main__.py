@@ -1,0 +1,90 @@
+"""python -m hpd_rearrange.experiments {run,report,list}
+
+  run {tab1,tab2,tab4} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
+      Train and evaluate every run of the table (plan.py) that is not done yet: finished runs
+      are never redone, stopped ones continue from their last checkpoint (--resume is the
+      default behaviour and may be given for clarity). SIGINT / SIGTERM stop the trainings at a
+      checkpoint; the same command continues.
+  report [--seeds 3] [--out eval/mapmm]
+      TABLES.md, tables.json and curves.png from the stored results (eval/mapmm/results);
+      eval/mapmm/table_notes.md, if present, becomes the Notes section.
+  list {tab1,tab2,tab4} [--seeds 3]
+      The table's runs and their state (trained / evaluated / checkpoint step).
+
+Bad arguments: one `error:` line, exit 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..io_utils import CliParser, cli_error, data_root, positive_int
+from .plan import TAB1_METHODS, TABLES, plan
+
+
+def _results_root() -> Path:
+    return data_root() / "eval" / "mapmm" / "results"
+
+
+def _labels(runs) -> dict[str, str]:
+    out = {}
+    for r in runs:
+        method = r.name.split("_")[0]
+        out[r.name] = TAB1_METHODS.get(method, r.name) if r.prior is None else r.name
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = CliParser(prog="python -m hpd_rearrange.experiments", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("table", choices=TABLES)
+    r.add_argument("--seeds", type=positive_int, default=3)
+    r.add_argument("--parallel", type=positive_int, default=1)
+    r.add_argument("--resume", action="store_true", help="(the default) continue stopped runs")
+    r.add_argument("--root", default="runs/experiments")
+    r.add_argument("--results", default=None, help="default: eval/mapmm/results")
+    rep = sub.add_parser("report")
+    rep.add_argument("--seeds", type=positive_int, default=3)
+    rep.add_argument("--out", default=None, help="default: eval/mapmm")
+    rep.add_argument("--results", default=None)
+    ls = sub.add_parser("list")
+    ls.add_argument("table", choices=TABLES)
+    ls.add_argument("--seeds", type=positive_int, default=3)
+    ls.add_argument("--root", default="runs/experiments")
+    ls.add_argument("--results", default=None)
+    args = p.parse_args(argv)
+    results = Path(args.results) if args.results else _results_root()
+    seeds = list(range(args.seeds))
+    try:
+        if args.cmd == "report":
+            from .report import write_report
+
+            out = Path(args.out) if args.out else results.parent
+            notes_file = out / "table_notes.md"
+            write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "")
+            print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'} and {out / 'curves.png'}")
+            return 0
+        from .queue import Paths, Queue, evaluated, trained
+
+        paths = Paths(Path(args.root), results)
+        runs = plan(args.table, seeds)
+        if args.cmd == "list":
+            for run in runs:
+                ck = paths.checkpoint(run)
+                step = "-"
+                if ck.is_file():
+                    from ..train.checkpoint import load_checkpoint
+
+                    step = str(load_checkpoint(ck)["step"])
+                print(f"{run.name:36s} trained={trained(paths, run)!s:5s} evaluated={evaluated(paths, run)!s:5s} "
+                      f"step={step}")
+            return 0
+        return Queue(runs, paths, _labels(runs), parallel=args.parallel).run()
+    except ValueError as e:
+        return cli_error(e)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,211 @@
+"""A resumable queue of training and evaluation runs (`python -m hpd_rearrange.experiments run`).
+
+Each run of the plan goes through two steps, each skipped when its output exists:
+1. train — `python -m hpd_rearrange.train --config C overrides` in <root>/<run>; a folder with a
+   checkpoint continues with `--resume` (a killed run goes on from its last checkpoint); a run
+   whose summary says it reached total_steps is never trained again;
+2. evaluate — `python -m hpd_rearrange.mapmm eval` of its last checkpoint on each evaluation task,
+   into <results>/<run>/<task>.json, plus <results>/<run>/curve.json (the training curve, small):
+   the results folder (eval/mapmm/results) is what the report reads and what the repository keeps;
+   checkpoints stay in <root>.
+Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
+train at once, each as its own process with one torch thread. SIGINT / SIGTERM are passed to the
+running trainings, which write a final checkpoint; the queue then stops (exit 130 / 143), and the
+next `run` continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..io_utils import atomic_write_text
+from .plan import RunSpec
+
+
+@dataclass
+class Paths:
+    root: Path  # training folders (checkpoints; not kept in git)
+    results: Path  # evaluation records and curves (kept in git)
+
+    def run_dir(self, run: RunSpec) -> Path:
+        return self.root / run.name
+
+    def checkpoint(self, run: RunSpec) -> Path:
+        return self.run_dir(run) / "checkpoints" / "last.pt"
+
+    def result(self, run: RunSpec, task: str) -> Path:
+        return self.results / run.name / f"{task}.json"
+
+    def curve(self, run: RunSpec) -> Path:
+        return self.results / run.name / "curve.json"
+
+    def checkpoint_of(self, name: str) -> Path:
+        return self.root / name / "checkpoints" / "last.pt"
+
+
+def trained(paths: Paths, run: RunSpec) -> bool:
+    summary = paths.run_dir(run) / "summary.json"
+    if not summary.is_file() or not paths.checkpoint(run).is_file():
+        return False
+    try:
+        s = json.loads(summary.read_text())
+    except json.JSONDecodeError:
+        return False
+    if s.get("interrupted"):
+        return False
+    from ..train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(paths.checkpoint(run))
+    return int(ckpt["step"]) >= int(ckpt["config"]["total_steps"])
+
+
+def evaluated(paths: Paths, run: RunSpec) -> bool:
+    return all(paths.result(run, t).is_file() for t in run.eval_tasks) and paths.curve(run).is_file()
+
+
+def train_command(paths: Paths, run: RunSpec, python: str = sys.executable) -> list[str]:
+    prior = str(paths.checkpoint_of(run.prior)) if run.prior else None
+    over = run.train_overrides(str(paths.run_dir(run)), prior)
+    if paths.checkpoint(run).is_file():
+        # the checkpoint's own config; the run folder and progress bar as this queue wants them
+        keep = [o for o in over if o.startswith(("log.run_dir=", "log.progress="))]
+        return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *keep]
+    return [python, "-m", "hpd_rearrange.train", "--config", run.config, *over]
+
+
+def compact_curve(run_dir: Path) -> dict:
+    """step, per-task recent success and return, and the env's episode stats of the main task."""
+    hist = json.loads((run_dir / "history.json").read_text())
+    out: dict = {"step": [], "success": {}, "return": {}, "episode_stats": {}}
+    for h in hist:
+        out["step"].append(h["step"])
+        for key in ("success", "return"):
+            for task, v in (h.get(key) or {}).items():
+                out[key].setdefault(task, []).append(None if v is None else round(float(v), 4))
+        for name, v in ((h.get("episode_stats") or {}).get("main") or {}).items():
+            out["episode_stats"].setdefault(name, []).append([h["step"], round(float(v), 4)])
+    return out
+
+
+def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executable, num: int | None = None) -> None:
+    """Score the run's last checkpoint on each evaluation task (all episodes, or the first `num`)."""
+    out = paths.results / run.name
+    for task in run.eval_tasks:
+        if paths.result(run, task).is_file():
+            continue
+        cmd = [python, "-m", "hpd_rearrange.mapmm", "eval", "--task", task, "--checkpoint",
+               str(paths.checkpoint(run)), "--name", label, "--out-dir", str(out), *(["--num", str(num)] if num else [])]
+        r = subprocess.run(cmd, stdout=subprocess.DEVNULL)
+        if r.returncode != 0:
+            raise RuntimeError(f"evaluation of {run.name} on {task} failed (exit {r.returncode}): {' '.join(cmd)}")
+        md = out / f"{task}.md"
+        if md.exists():
+            md.unlink()  # the report writes the tables; keep the records only
+    atomic_write_text(paths.curve(run), json.dumps(compact_curve(paths.run_dir(run))) + "\n")
+
+
+def _named(runs: list[RunSpec], name: str) -> RunSpec:
+    for r in runs:
+        if r.name == name:
+            return r
+    raise ValueError(f"run {name!r} is not in the plan")
+
+
+@dataclass
+class Queue:
+    runs: list[RunSpec]
+    paths: Paths
+    labels: dict[str, str]
+    parallel: int = 1
+    eval_num: int | None = None  # evaluate on the first N episodes only (tests)
+    log: object = sys.stderr
+    _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    _stop: int | None = None
+
+    def _say(self, msg: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=self.log, flush=True)
+
+    def _handler(self, signum, frame) -> None:
+        self._stop = signum
+        for p in self._procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+
+    def run(self) -> int:
+        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            return self._loop()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def _loop(self) -> int:
+        pending = []
+        done: set[str] = set()
+        for r in self.runs:
+            if trained(self.paths, r) and evaluated(self.paths, r):
+                done.add(r.name)
+                self._say(f"{r.name}: trained and evaluated before; skipped")
+            else:
+                pending.append(r)
+        failed: set[str] = set()
+        while pending or self._procs:
+            if self._stop is not None:
+                for p in self._procs.values():
+                    p.wait()
+                self._say(f"stopped by signal {self._stop}; run the same command to continue")
+                return 128 + int(self._stop)
+            for name, p in list(self._procs.items()):
+                if p.poll() is None:
+                    continue
+                del self._procs[name]
+                run = next(r for r in self.runs if r.name == name)
+                if self._stop is not None:
+                    continue
+                if p.returncode != 0 or not trained(self.paths, run):
+                    failed.add(name)
+                    self._say(f"{name}: training exited {p.returncode}; see {self.paths.run_dir(run)}/train.log")
+                    continue
+                self._evaluate(run)
+                done.add(name)
+            for run in list(pending):
+                if run.prior in failed:  # its prior could not be trained
+                    pending.remove(run)
+                    failed.add(run.name)
+                    continue
+                if len(self._procs) >= self.parallel or self._stop is not None:
+                    continue
+                if run.prior and run.prior not in done and not trained(self.paths, _named(self.runs, run.prior)):
+                    continue
+                pending.remove(run)
+                if trained(self.paths, run):
+                    self._evaluate(run)
+                    done.add(run.name)
+                else:
+                    self._start(run)
+            if self._procs:
+                time.sleep(2.0)
+        if failed:
+            self._say(f"failed: {', '.join(sorted(failed))}")
+            return 1
+        return 0
+
+    def _start(self, run: RunSpec) -> None:
+        cmd = train_command(self.paths, run)
+        self.paths.run_dir(run).mkdir(parents=True, exist_ok=True)
+        log = open(self.paths.run_dir(run) / "train.log", "a")  # noqa: SIM115 (closed with the process)
+        self._say(f"{run.name}: {'resume' if '--resume' in cmd else 'start'}: {' '.join(cmd[1:])}")
+        self._procs[run.name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                                 start_new_session=True)
+
+    def _evaluate(self, run: RunSpec) -> None:
+        if evaluated(self.paths, run):
+            return
+        self._say(f"{run.name}: evaluating on {', '.join(run.eval_tasks)}")
+        evaluate(self.paths, run, self.labels.get(run.name, run.name), num=self.eval_num)

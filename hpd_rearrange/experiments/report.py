@@ -1,0 +1,257 @@
+"""`python -m hpd_rearrange.experiments report`: Tables I, II and IV from the stored results.
+
+Reads only <results> (eval/mapmm/results/<run>/<task>.json and curve.json, written by the queue),
+so the tables regenerate without any checkpoint. Writes <out>/TABLES.md (the paper's layout, our
+rows beside the paper's, which come from a different robot — Husky + UR5 — and simulator —
+Gazebo), <out>/tables.json (per cell: the summary, the seeds and runs it pools, each run's config
+hash and code version) and <out>/curves.png (Table I's methods: main-task training success and IK
+failures per episode, mean ± std over seeds). A cell with fewer than 3 seeds says how many.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from pathlib import Path
+
+from ..io_utils import atomic_write_bytes, atomic_write_text
+from ..mapmm.metrics import METRICS, summarize_runs
+from .plan import FINETUNE, OTHER, SUBSKILL_LABELS, TAB1_METHODS, TASKS, tab1_run, tab2_run, tab4_run
+
+# The paper's numbers (Tables I, II, IV): (AIKF, ABC, TCR, PSR) means per task; None: not reported.
+PAPER_TAB1 = {
+    "End-to-End MM": {"task1": (None, None, 0, 0), "task2": (None, None, 0, 0)},
+    "BHyRL": {"task1": (6.46, 0.93, 47, 36), "task2": (12.06, 2.77, 21, 19)},
+    "N²M²": {"task1": (5.96, 0.88, 56, 48), "task2": (11.29, 2.16, 29, 17)},
+    "N²M² + SSD": {"task1": (3.37, 0.26, 83, 77), "task2": (8.78, 1.27, 57, 42)},
+}
+PAPER_TAB2 = {
+    "N²M² + SSD (Task-specific)": {"task1": (3.37, 0.26, 83, 77), "task2": (8.78, 1.27, 57, 42)},
+    "N²M² + SSD (Task 1) + RL (Task 2)": {"task1": (8.94, 2.15, 44, 31), "task2": (8.72, 1.36, 56, 38)},
+    "N²M² + SSD (Task 2) + RL (Task 1)": {"task1": (4.36, 0.46, 80, 74), "task2": (11.80, 2.39, 36, 29)},
+    "N²M² + SSD (Task 1) + RL&KL (Task 2)": {"task1": (4.57, 0.82, 72, 63), "task2": (12.79, 2.46, 31, 19)},
+    "N²M² + SSD (Task 2) + RL&KL (Task 1)": {"task1": (7.25, 1.14, 50, 39), "task2": (9.14, 1.98, 45, 38)},
+    "N²M² + SSD (Task 1) + SPD (Task 2)": {"task1": (3.17, 0.07, 85, 78), "task2": (11.43, 1.58, 37, 30)},
+    "N²M² + SSD (Task 2) + SPD (Task 1)": {"task1": (5.85, 0.78, 58, 43), "task2": (8.85, 0.76, 58, 45)},
+}
+PAPER_TAB4 = {
+    "w/o navigation": (8.69, 1.30, 56, 41), "w/o obstacle avoidance": (9.57, 1.84, 52, 37),
+    "w/o picking": (8.80, 1.39, 56, 40), "w/o placing": (8.94, 1.40, 55, 39), "w/o opening": (9.92, 1.33, 54, 38),
+    "all sub-skills": (8.78, 1.27, 57, 42),
+}
+SEEDS_PER_CELL = 3
+
+
+def task_label(t: str) -> str:
+    return t.replace("task", "Task ")
+
+
+def _load(results: Path, run: str, task: str) -> dict | None:
+    path = results / run / f"{task}.json"
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    if "runs" not in doc or not doc["runs"]:
+        raise ValueError(f"{path}: field 'runs' is missing or empty")
+    return doc
+
+
+def cell(results: Path, run_names: list[str], task: str) -> dict | None:
+    """Pool the runs (one per seed) that have an evaluation on `task`."""
+    found = [(n, d) for n in run_names if (d := _load(results, n, task)) is not None]
+    if not found:
+        return None
+    per_run = [d["runs"][0] for _, d in found]
+    summary = summarize_runs([r["episodes"] for r in per_run])
+
+    def config_hash(cfg: dict) -> str:
+        return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+
+    return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found),
+            "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
+            "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}
+
+
+def _fmt(c: dict | None, m: str) -> str:
+    if c is None:
+        return "–"
+    s = c["summary"][m]
+    return f"{s['mean']:.0f} ± {s['std']:.0f}" if m in ("TCR", "PSR") else f"{s['mean']:.2f} ± {s['std']:.2f}"
+
+
+def _paper(vals) -> list[str]:
+    return ["–" if v is None else (f"{v:.0f}" if i >= 2 else f"{v:.2f}") for i, v in enumerate(vals)]
+
+
+def _row_label(label: str, cells: list[dict | None]) -> str:
+    seeds = sorted({c["seeds"] for c in cells if c})
+    if not seeds:
+        return label
+    low = [s for s in seeds if s < SEEDS_PER_CELL]
+    return label + (f" ({'/'.join(map(str, seeds))} seed{'s' if max(seeds) > 1 else ''})" if low else "")
+
+
+def _head(tasks) -> list[str]:
+    return ["| Method | " + " | ".join(f"{task_label(t)} {m}{'↓' if m in ('AIKF', 'ABC') else '↑'}" for t in tasks
+                                        for m in METRICS) + " |",
+            "|---|" + "---|" * (len(tasks) * len(METRICS))]
+
+
+def build(results: Path, seeds: list[int]) -> dict:
+    """{table: {row label: {task: cell or None}}} for the three tables."""
+    out: dict = {"tab1": {}, "tab2": {}, "tab4": {}}
+    for m, label in TAB1_METHODS.items():
+        out["tab1"][label] = {t: cell(results, [tab1_run(m, t, s).name for s in seeds], t) for t in TASKS}
+    out["tab2"]["N²M² + SSD (Task-specific)"] = {t: cell(results, [tab1_run("ssd", t, s).name for s in seeds], t)
+                                                 for t in TASKS}
+    for m, mlabel in FINETUNE.items():
+        for src in TASKS:
+            label = f"N²M² + SSD ({task_label(src)}) + {mlabel} ({task_label(OTHER[src])})"
+            out["tab2"][label] = {t: cell(results, [tab2_run(m, src, s).name for s in seeds], t) for t in TASKS}
+    from ..contract import MAPMM_SUBSKILLS
+
+    for d in MAPMM_SUBSKILLS:
+        out["tab4"][f"w/o {SUBSKILL_LABELS[d]}"] = {"task2": cell(results, [tab4_run(d, s).name for s in seeds],
+                                                                  "task2")}
+    out["tab4"]["all sub-skills"] = {"task2": cell(results, [tab1_run("ssd", "task2", s).name for s in seeds], "task2")}
+    return out
+
+
+def _mean(c: dict | None, m: str) -> float | None:
+    return None if c is None else c["summary"][m]["mean"]
+
+
+def claims(t: dict) -> list[str]:
+    """The paper's claims, answered by our numbers where they exist."""
+    lines = []
+
+    def answer(ok: bool | None, text: str, detail: str) -> None:
+        verdict = "not measured yet" if ok is None else ("**yes**" if ok else "**no**")
+        lines.append(f"- {text}: {verdict}{' — ' + detail if detail else ''}")
+
+    for task in TASKS:
+        ssd, base = t["tab1"]["N²M² + SSD"][task], t["tab1"]["N²M²"][task]
+        ok = None
+        detail = ""
+        if ssd and base:
+            ok = _mean(ssd, "TCR") > _mean(base, "TCR") and _mean(ssd, "PSR") > _mean(base, "PSR")
+            detail = (f"TCR {_mean(ssd, 'TCR'):.0f} vs {_mean(base, 'TCR'):.0f}, PSR {_mean(ssd, 'PSR'):.0f} vs "
+                      f"{_mean(base, 'PSR'):.0f}")
+        answer(ok, f"SSD beats the N²M²-style baseline on TCR and PSR on {task_label(task)}", detail)
+    e2e = [t["tab1"]["End-to-End MM"][k] for k in TASKS]
+    ok = None if not all(e2e) else all(_mean(c, "TCR") < 5 for c in e2e)
+    answer(ok, "End-to-End fails (TCR < 5 on both tasks)",
+           ", ".join(f"{task_label(k)} TCR {_mean(c, 'TCR'):.0f}" for k, c in zip(TASKS, e2e, strict=True) if c))
+    for src in TASKS:
+        own = t["tab2"]["N²M² + SSD (Task-specific)"][src]
+        spd = t["tab2"][f"N²M² + SSD ({task_label(src)}) + SPD ({task_label(OTHER[src])})"][src]
+        rl = t["tab2"][f"N²M² + SSD ({task_label(src)}) + RL ({task_label(OTHER[src])})"][src]
+        ok, detail = None, ""
+        if own and spd and rl:
+            ok = (_mean(own, "TCR") - _mean(spd, "TCR") <= 5) and (_mean(own, "TCR") - _mean(rl, "TCR") >= 10)
+            detail = (f"{task_label(src)} TCR: task-specific {_mean(own, 'TCR'):.0f}, after SPD "
+                      f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}")
+        answer(ok, f"SPD keeps {task_label(src)}'s TCR within 5 points while RL fine-tuning loses ≥ 10", detail)
+    allc = t["tab4"]["all sub-skills"]["task2"]
+    for row, metric in (("w/o obstacle avoidance", "ABC"), ("w/o opening", "AIKF")):
+        c = t["tab4"][row]["task2"]
+        ok = None if not (c and allc) else _mean(c, metric) > _mean(allc, metric)
+        answer(ok, f"removing {row[4:]} raises {metric} on Task 2",
+               f"{_mean(c, metric):.2f} vs {_mean(allc, metric):.2f}" if c and allc else "")
+    return lines
+
+
+def markdown(t: dict, notes: str = "") -> str:
+    lines = ["# Map-based system: Tables I, II and IV", "",
+             "Ours: Fetch in our kinematic map-based system (`hpd_rearrange/mapmm`), 100 episodes of the pinned "
+             "evaluation set per task, deterministic actions, mean ± std over training seeds (a row with fewer than "
+             f"{SEEDS_PER_CELL} seeds says how many). Paper: Husky + UR5 in Gazebo/ROS — a different robot and "
+             "simulator, shown for reference only. Regenerate with `python -m hpd_rearrange.experiments report`.", ""]
+    lines += ["## Table I — SSD against its baselines", "", *_head(TASKS)]
+    for label, cells in t["tab1"].items():
+        lines.append(f"| {_row_label(label, list(cells.values()))} | "
+                     + " | ".join(_fmt(cells[k], m) for k in TASKS for m in METRICS) + " |")
+    for label, per in PAPER_TAB1.items():
+        lines.append(f"| *paper: {label}* | " + " | ".join(x for k in TASKS for x in _paper(per[k])) + " |")
+    lines += ["", "## Table II — SPD against RL fine-tuning and RL&KL", "", *_head(TASKS)]
+    for label, cells in t["tab2"].items():
+        lines.append(f"| {_row_label(label, list(cells.values()))} | "
+                     + " | ".join(_fmt(cells[k], m) for k in TASKS for m in METRICS) + " |")
+    for label, per in PAPER_TAB2.items():
+        lines.append(f"| *paper: {label}* | " + " | ".join(x for k in TASKS for x in _paper(per[k])) + " |")
+    lines += ["", "## Table IV — sub-skill ablation (Task 2)", "", *_head(("task2",))]
+    for label, cells in t["tab4"].items():
+        lines.append(f"| {_row_label(label, list(cells.values()))} | "
+                     + " | ".join(_fmt(cells["task2"], m) for m in METRICS) + " |")
+    for label, vals in PAPER_TAB4.items():
+        lines.append(f"| *paper: {label}* | " + " | ".join(_paper(vals)) + " |")
+    lines += ["", "## The paper's claims, tested", "", *claims(t), ""]
+    if notes:
+        lines += ["## Notes", "", notes.strip(), ""]
+    return "\n".join(lines)
+
+
+def _curves(results: Path, names: list[str]) -> list[dict]:
+    out = []
+    for n in names:
+        p = results / n / "curve.json"
+        if p.is_file():
+            out.append(json.loads(p.read_text()))
+    return out
+
+
+def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
+    """Main-task success (top) and IK failures per episode (bottom) of Table I's methods; False if
+    there is nothing to draw."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(2, len(TASKS), figsize=(5.2 * len(TASKS), 6.6), squeeze=False)
+    drawn = False
+    for j, task in enumerate(TASKS):
+        for m, label in TAB1_METHODS.items():
+            cs = _curves(results, [tab1_run(m, task, s).name for s in seeds])
+            if not cs:
+                continue
+            drawn = True
+            n = min(len(c["step"]) for c in cs)
+            steps = np.asarray(cs[0]["step"][:n], dtype=float)
+            succ = np.asarray([[np.nan if v is None else v for v in c["success"].get("main", [])[:n]] for c in cs])
+            mu, sd = np.nanmean(succ, 0), np.nanstd(succ, 0)
+            axes[0][j].plot(steps, mu, label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")
+            axes[0][j].fill_between(steps, mu - sd, mu + sd, alpha=0.2)
+            ik = [np.asarray(c["episode_stats"].get("ik_failures", []), dtype=float) for c in cs]
+            ik = [a for a in ik if a.size]
+            if ik:
+                k = min(len(a) for a in ik)
+                vals = np.stack([a[:k, 1] for a in ik])
+                axes[1][j].plot(ik[0][:k, 0], vals.mean(0), label=label)
+        axes[0][j].set_title(f"{task_label(task)}: main-task success while training")
+        axes[0][j].set_ylim(-0.02, 1.02)
+        axes[0][j].set_ylabel("success (last 100 episodes)")
+        axes[1][j].set_ylabel("IK failures per episode")
+        axes[1][j].set_xlabel("environment steps")
+        axes[0][j].legend(fontsize=8)
+    if not drawn:
+        plt.close(fig)
+        return False
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return True
+
+
+def write_report(results: Path, out: Path, seeds: list[int], notes: str = "") -> dict:
+    t = build(results, seeds)
+    atomic_write_text(out / "TABLES.md", markdown(t, notes))
+    plain = {tab: {row: {task: c for task, c in cells.items()} for row, cells in rows.items()}
+             for tab, rows in t.items()}
+    atomic_write_text(out / "tables.json", json.dumps(plain, indent=1) + "\n")
+    plot_curves(results, seeds, out / "curves.png")
+    return t
