@@ -1,4 +1,13 @@
-"""`python -m hpd_rearrange.oracle certify --split {easy,hard} [--workers K] [--limit N] [--out DIR]`.
+"""`python -m hpd_rearrange.oracle {certify,demos,stats}`
+
+  certify --split {easy,hard,train} [--workers K] [--limit N] [--out DIR]
+      Run the expert on every episode of a split (eval/certification/<split>.json).
+  demos --split train --task {main,navigate,pick,place,open} --num N --obs-mode {state,depth} --out DIR
+        [--workers K] [--seed S] [--chunk C]
+      Successful expert rollouts in ManiSkill's trajectory format (see oracle/demos.py);
+      resumable: run it again to continue.
+  stats DIR
+      Demos, attempts, the expert's success rate, steps and generation time of a demo folder.
 
 Bad arguments or a bad split file: one line `error: ...` on stderr, exit status 2, nothing written.
 """
@@ -7,8 +16,10 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
-from ..io_utils import CliParser, cli_error, output_dir, positive_int
+from ..contract import TASK_NAMES
+from ..io_utils import CliParser, cli_error, non_negative_int, output_dir, positive_int
 from ..scenes.spec import SpecError
 from .certify import DEFAULT_OUT, certify
 
@@ -21,10 +32,33 @@ def main(argv=None) -> int:
     c.add_argument("--workers", type=positive_int, default=2)
     c.add_argument("--limit", type=positive_int, default=None, help="only the first N episodes (a reduced run)")
     c.add_argument("--out", type=output_dir, default=DEFAULT_OUT)
+    d = sub.add_parser("demos", help="record successful expert rollouts (ManiSkill trajectory format)")
+    d.add_argument("--split", choices=("train", "easy", "hard"), default="train")
+    d.add_argument("--task", choices=TASK_NAMES, default="main")
+    d.add_argument("--num", type=positive_int, required=True)
+    d.add_argument("--obs-mode", choices=("state", "depth"), default="state")
+    d.add_argument("--out", type=output_dir, required=True)
+    d.add_argument("--workers", type=positive_int, default=1)
+    d.add_argument("--seed", type=non_negative_int, default=0)
+    d.add_argument("--chunk", type=positive_int, default=10)
+    d.add_argument("--no-progress", action="store_true")
+    st = sub.add_parser("stats", help="summarise a demo folder")
+    st.add_argument("dir")
     args = parser.parse_args(argv)
     try:
-        summary = certify(args.split, args.out, args.workers, args.limit)
-    except SpecError as e:
+        if args.cmd == "demos":
+            from .demos import DemoConfig, generate_demos
+
+            cfg = DemoConfig(split=args.split, task=args.task, num=args.num, obs_mode=args.obs_mode, out=str(args.out),
+                             workers=args.workers, seed=args.seed, chunk=args.chunk)
+            summary = generate_demos(cfg, progress=not args.no_progress)
+        elif args.cmd == "stats":
+            from .demos import summarize
+
+            summary = summarize(Path(args.dir))
+        else:
+            summary = certify(args.split, args.out, args.workers, args.limit)
+    except (SpecError, ValueError) as e:
         return cli_error(e)
     print(json.dumps(summary, indent=1))
     return 0

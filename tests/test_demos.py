@@ -1,0 +1,92 @@
+"""Oracle demonstrations: ManiSkill's trajectory format, replay from the recorded start state,
+resumable chunks, stats. The shipped sample (tests/data/demos_pick: one pick demo, recorded with
+`python -m hpd_rearrange.oracle demos --task pick --num 2 --chunk 2`) keeps the replay test fast."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+
+from hpd_rearrange.oracle.__main__ import main as oracle_main
+from hpd_rearrange.oracle.demos import STAGE_FLAGS, DemoConfig, existing_chunks, summarize
+
+SAMPLE = Path(__file__).parent / "data" / "demos_pick"
+
+
+def test_sample_is_in_maniskill_trajectory_format():
+    meta = json.loads((SAMPLE / "chunk_00000.json").read_text())
+    assert meta["env_info"]["env_id"] == "HPDPickBatched-v0" and meta["source_type"] == "motionplanning"
+    ep = meta["episodes"][0]
+    assert set(ep) >= {"episode_id", "reset_kwargs", "control_mode", "elapsed_steps", "success"}
+    with h5py.File(SAMPLE / "chunk_00000.h5") as f:
+        g = f[f"traj_{ep['episode_id']}"]
+        t = ep["elapsed_steps"]
+        assert g["actions"].shape == (t, 10) and g["obs/joint"].shape == (t + 1, 7)
+        assert g["success"][-1] and not g["success"][0] and g["terminated"][-1]
+        assert g["stage_flags"].shape == (t, len(STAGE_FLAGS)) and g["relevance"].shape == (t, 4)
+        assert g["stage_flags"][-1, STAGE_FLAGS.index("picked")]  # a pick demo ends holding the object
+        assert "env_states" in g
+
+
+def test_replaying_the_actions_from_the_start_state_reaches_the_recorded_success():
+    import hpd_rearrange.envs  # noqa: F401  (registers the env ids named in the JSON)
+    from hpd_rearrange.envs.gym_env import HPDGymEnv
+
+    meta = json.loads((SAMPLE / "chunk_00000.json").read_text())
+    ep = meta["episodes"][0]
+    env = HPDGymEnv(gym.make(meta["env_info"]["env_id"], **meta["env_info"]["env_kwargs"]).unwrapped)
+    with h5py.File(SAMPLE / "chunk_00000.h5") as f:
+        g = f[f"traj_{ep['episode_id']}"]
+        actions, recorded_obs = g["actions"][:], g["obs/joint"][:]
+        success = g["success"][:]
+    obs, _ = env.reset(**ep["reset_kwargs"])
+    np.testing.assert_allclose(obs["joint"], recorded_obs[0], atol=1e-5)
+    for t, a in enumerate(actions):
+        obs, _, term, trunc, info = env.step(a)
+        assert bool(info["success"]) == bool(success[t]), t
+    assert bool(info["success"]) and term
+    np.testing.assert_allclose(obs["joint"], recorded_obs[-1], atol=1e-3)
+    env.close()
+
+
+def test_demos_resume_after_the_last_complete_chunk_and_refuse_other_settings(tmp_path, capsys):
+    out = tmp_path / "demos"
+    out.mkdir()
+    for name in ("chunk_00000.h5", "chunk_00000.json"):
+        shutil.copy(SAMPLE / name, out / name)
+    (out / ".chunk_00001.tmp.h5").write_bytes(b"partial")  # a chunk in progress when a run stopped
+    before = (out / "chunk_00000.h5").stat().st_mtime_ns
+    # The sample's chunk (2 attempts, 1 demo) counts; asking for 1 demo records nothing new.
+    assert oracle_main(["demos", "--task", "pick", "--num", "1", "--chunk", "2", "--out", str(out),
+                        "--no-progress"]) == 0
+    assert (out / "chunk_00000.h5").stat().st_mtime_ns == before and not (out / ".chunk_00001.tmp.h5").exists()
+    assert not (out / "chunk_00001.h5").exists()
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["demos"] == 1 and meta["attempts"] == 2 and meta["complete"]
+    with pytest.raises(ValueError, match="task: 'pick' there, 'place' asked"):
+        existing_chunks(out, DemoConfig(task="place", chunk=2, out=str(out)))
+    capsys.readouterr()
+    assert oracle_main(["demos", "--task", "place", "--num", "1", "--chunk", "2", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith("error:")
+    s = summarize(out)
+    assert s["expert_success"] == 0.5 and s["files"] == ["chunk_00000.h5"]
+    assert oracle_main(["stats", str(out)]) == 0
+    assert oracle_main(["stats", str(tmp_path)]) == 2
+
+
+def test_demos_record_new_chunks_until_enough_successes(tmp_path):
+    out = tmp_path / "new"
+    assert oracle_main(["demos", "--task", "pick", "--num", "1", "--chunk", "1", "--out", str(out),
+                        "--no-progress"]) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    # attempt 0 (episode 0, seed 0) is a known expert miss; attempt 1 (the sample's demo) succeeds
+    assert meta["demos"] == 1 and meta["attempts"] == 2 and meta["files"] == ["chunk_00000.h5", "chunk_00001.h5"]
+    with h5py.File(out / "chunk_00001.h5") as f, h5py.File(SAMPLE / "chunk_00000.h5") as g:
+        np.testing.assert_allclose(f["traj_0/actions"][:], g["traj_0/actions"][:], atol=1e-6)  # deterministic
+    assert not list(out.glob(".chunk_*"))
