@@ -3,7 +3,7 @@
   certify --split {easy,hard,train} [--workers K] [--limit N] [--out DIR]
       Run the expert on every episode of a split (eval/certification/<split>.json).
   demos --split train --task {main,navigate,pick,place,open} --num N --obs-mode {state,depth} --out DIR
-        [--workers K] [--seed S] [--chunk C]
+        [--workers K] [--seed S] [--chunk C] [--waypoint-obs]
       Successful expert rollouts in ManiSkill's trajectory format (see oracle/demos.py);
       resumable: run it again to continue.
   stats DIR
@@ -41,6 +41,7 @@ def main(argv=None) -> int:
     d.add_argument("--workers", type=positive_int, default=1)
     d.add_argument("--seed", type=non_negative_int, default=0)
     d.add_argument("--chunk", type=positive_int, default=10)
+    d.add_argument("--waypoint-obs", action="store_true", help="also record the privileged waypoint observation")
     d.add_argument("--no-progress", action="store_true")
     st = sub.add_parser("stats", help="summarise a demo folder")
     st.add_argument("dir")
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
             from .demos import DemoConfig, generate_demos
 
             cfg = DemoConfig(split=args.split, task=args.task, num=args.num, obs_mode=args.obs_mode, out=str(args.out),
-                             workers=args.workers, seed=args.seed, chunk=args.chunk)
+                             workers=args.workers, seed=args.seed, chunk=args.chunk, waypoint_obs=args.waypoint_obs)
             summary = generate_demos(cfg, progress=not args.no_progress)
         elif args.cmd == "stats":
             from .demos import summarize

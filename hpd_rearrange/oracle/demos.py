@@ -46,6 +46,7 @@ class DemoConfig:
     workers: int = 1
     seed: int = 0
     chunk: int = 10
+    waypoint_obs: bool = False  # also record the privileged waypoint observation (for state-mode policies)
     max_attempts: int | None = None  # default: 3·num + 2 chunks
 
     @property
@@ -71,7 +72,7 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
     out = Path(cfg.out)
     tmp = f".{chunk_name(c)}.tmp"
     raw = gym.make(BATCHED_ENV_IDS[cfg.task], episodes=cfg.split, obs_mode=cfg.obs_mode, episode_order="sequential",
-                   sim_backend="physx_cpu", render_backend="cpu").unwrapped
+                   waypoint_obs=cfg.waypoint_obs, sim_backend="physx_cpu", render_backend="cpu").unwrapped
     rec = RecordEpisode(raw, str(out), save_trajectory=True, trajectory_name=tmp, save_video=False,
                         save_on_reset=False, record_env_state=True, source_type="motionplanning",
                         source_desc="hpd_rearrange oracle expert (privileged, scripted)")
@@ -124,7 +125,7 @@ def existing_chunks(out: Path, cfg: DemoConfig) -> dict[int, dict]:
     done = {}
     for p in sorted(out.glob("chunk_*.json")):
         s = _chunk_summary(p)
-        theirs = {k: s["config"][k] for k in ("split", "task", "obs_mode", "seed", "chunk")}
+        theirs = {k: s["config"].get(k, False) for k in ("split", "task", "obs_mode", "seed", "chunk", "waypoint_obs")}
         ours = {k: getattr(cfg, k) for k in theirs}
         if theirs != ours:
             diff = ", ".join(f"{k}: {theirs[k]!r} there, {ours[k]!r} asked" for k in theirs if theirs[k] != ours[k])

@@ -12,6 +12,10 @@ def make_trainer(cfg: TrainConfig, resume: str | None = None):
         from .sac_trainer import SACTrainer
 
         return SACTrainer(cfg, resume)
+    if cfg.algo == "bc":
+        from .bc_trainer import BCTrainer
+
+        return BCTrainer(cfg, resume)
     from .trainer import PPOTrainer
 
     return PPOTrainer(cfg, resume)

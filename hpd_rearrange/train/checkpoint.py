@@ -3,7 +3,7 @@
 A checkpoint is one file holding everything an exact resume needs, written atomically:
 
     format, version        FORMAT, VERSION (below)
-    algo                   "ppo" | "sac"
+    algo                   "ppo" | "sac" | "bc" (behaviour cloning: the PPO network, see bc_trainer.py)
     architecture           the signature that must match to load the weights (policy config,
                            observation layout, action and task counts; SAC: keys, sizes, widths)
     config                 the full TrainConfig as a plain dict
@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 
 FORMAT = "hpd_rearrange.checkpoint"
 VERSION = 2  # 1: pickled numpy RNG state (not loadable as plain data); 2: plain data only
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "bc")
 
 # The fields each algorithm's checkpoint has (checked when a checkpoint is read for a resume).
 PPO_FIELDS = ("architecture", "model", "prior_model", "learner", "step", "update", "world_size", "rank_states",
@@ -230,7 +230,7 @@ def describe(path: Path | str, ckpt: dict) -> dict:
 
 def policy_weights(path: Path | str, ckpt: dict) -> dict:
     """The acting policy's weights: the PPO network, or the SAC actor."""
-    return field(path, ckpt, "model") if ckpt.get("algo") == "ppo" else field(path, ckpt, "agent", "actor")
+    return field(path, ckpt, "model") if ckpt.get("algo") in ("ppo", "bc") else field(path, ckpt, "agent", "actor")
 
 
 def load_prior(path: Path | str, algo: str, signature: dict) -> dict:
@@ -327,12 +327,12 @@ def load_acting_policy(path: Path | str, obs_space: gym.spaces.Dict, action_dim:
     ckpt = load_checkpoint(path) if ckpt is None else ckpt
     algo = ckpt.get("algo")
     if algo not in ALGOS:
-        raise CheckpointError(f"{path}: field 'algo' is {algo!r}; this evaluator reads 'ppo' and 'sac' checkpoints")
+        raise CheckpointError(f"{path}: field 'algo' is {algo!r}; this evaluator reads 'ppo', 'sac' and 'bc' checkpoints")
     if task not in TASK_NAMES:
         raise ValueError(f"task must be one of {TASK_NAMES}, got {task!r}")
     arch = field(path, ckpt, "architecture")
     step = ckpt.get("step")
-    if algo == "ppo":
+    if algo in ("ppo", "bc"):  # BC trains the PPO network
         acting = _acting_ppo(path, ckpt, arch, obs_space, action_dim, step)
     else:
         acting = _acting_sac(path, ckpt, arch, obs_space, action_dim, step)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..algos.bc import BCConfig
 from ..algos.ppo import PPOConfig
 from ..algos.sac import SACConfig
 from ..algos.spd import FinetuneConfig
@@ -40,7 +41,7 @@ class LogConfig:
 
 @dataclass
 class TrainConfig:
-    algo: str = "ppo"  # "ppo" (recurrent PPO + SSD / SPD-PPO) | "sac" (SAC, SPD residual form)
+    algo: str = "ppo"  # "ppo" (recurrent PPO + SSD / SPD-PPO) | "sac" (SAC, SPD residual form) | "bc" (from demos)
     # "maniskill": hpd_rearrange.envs.make_vector_env | "toy": pure-torch toy envs |
     # "mapmm": the map-based system (hpd_rearrange.mapmm, its settings in `mapmm`; algo=sac)
     env_kind: str = "maniskill"
@@ -52,6 +53,7 @@ class TrainConfig:
     ssd: SSDConfig = field(default_factory=SSDConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     sac: SACConfig = field(default_factory=SACConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
     log: LogConfig = field(default_factory=LogConfig)
     total_steps: int = 10_000  # environment steps over all envs and ranks (a few CPU minutes in state mode)
     seed: int = 0
@@ -62,8 +64,8 @@ class TrainConfig:
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
-        if self.algo not in ("ppo", "sac"):
-            raise ValueError(f"algo: expected ppo or sac, got {self.algo!r}")
+        if self.algo not in ("ppo", "sac", "bc"):
+            raise ValueError(f"algo: expected ppo, sac or bc, got {self.algo!r}")
         if self.env_kind not in ("maniskill", "toy", "mapmm"):
             raise ValueError(f"env_kind: expected maniskill, toy or mapmm, got {self.env_kind!r}")
         if self.env_kind == "mapmm" and self.algo != "sac":

@@ -1,0 +1,131 @@
+"""Oracle demonstrations (`python -m hpd_rearrange.oracle demos`) as training data.
+
+`load_demos(folders, obs_space)` reads every chunk's trajectories — observations (T + 1 per key),
+actions (T, 10), the task id — checking each observation key and shape against the policy's
+observation space (a mismatch names the file, the trajectory and the key). `DemoWindows` samples
+minibatches of windows: `seq_len` consecutive steps of one trajectory, time-major, with the
+recurrent state zeroed at each window's first step (`episode_starts`); windows are drawn
+uniformly over every (trajectory, start) pair, and a window shorter than `seq_len` at a
+trajectory's end is padded and masked.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from ..contract import TASK_NAMES
+
+
+@dataclass
+class Trajectory:
+    obs: dict[str, np.ndarray]  # (T + 1, ...) per key
+    actions: np.ndarray  # (T, A)
+    task_id: int
+    source: str
+
+    @property
+    def length(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim: int) -> list[Trajectory]:
+    import h5py
+
+    trajs: list[Trajectory] = []
+    for folder in folders:
+        chunks = sorted(Path(folder).glob("chunk_*.json"))
+        if not chunks:
+            raise ValueError(f"bc.demos: {folder}: no demo chunks (chunk_*.json); record them with "
+                             "`python -m hpd_rearrange.oracle demos`")
+        for meta_path in chunks:
+            meta = json.loads(meta_path.read_text())
+            task = meta.get("hpd_rearrange", {}).get("config", {}).get("task")
+            if task not in TASK_NAMES:
+                raise ValueError(f"{meta_path}: field hpd_rearrange.config.task is {task!r}, expected one of "
+                                 f"{TASK_NAMES}")
+            with h5py.File(meta_path.with_suffix(".h5"), "r") as f:
+                for ep in meta["episodes"]:
+                    name = f"traj_{ep['episode_id']}"
+                    where = f"{meta_path.with_suffix('.h5')}: {name}"
+                    if name not in f:
+                        raise ValueError(f"{where}: listed in the JSON but missing in the HDF5 file")
+                    g = f[name]
+                    actions = np.asarray(g["actions"], dtype=np.float32)
+                    if actions.ndim != 2 or actions.shape[1] != action_dim:
+                        raise ValueError(f"{where}: actions have shape {actions.shape}, expected (T, {action_dim})")
+                    obs = {}
+                    for key, space in obs_space.spaces.items():
+                        if f"obs/{key}" not in g:
+                            raise ValueError(f"{where}: observation {key!r} is missing (the demos were recorded "
+                                             "with another obs_mode?)")
+                        arr = np.asarray(g[f"obs/{key}"], dtype=np.float32)
+                        if arr.shape != (actions.shape[0] + 1, *space.shape):
+                            raise ValueError(f"{where}: observation {key!r} has shape {arr.shape}, expected "
+                                             f"({actions.shape[0] + 1}, {', '.join(map(str, space.shape))})")
+                        if not np.isfinite(arr).all():
+                            raise ValueError(f"{where}: observation {key!r} has non-finite values")
+                        obs[key] = arr
+                    trajs.append(Trajectory(obs, actions, TASK_NAMES.index(task), where))
+    if not trajs:
+        raise ValueError(f"bc.demos: no trajectories in {[str(f) for f in folders]}")
+    return trajs
+
+
+@dataclass
+class Window:
+    obs: dict[str, torch.Tensor]  # (L, B, ...)
+    actions: torch.Tensor  # (L, B, A)
+    mask: torch.Tensor  # (L, B) 1 where the step exists
+    episode_starts: torch.Tensor  # (L, B) bool
+    task_ids: torch.Tensor  # (B,)
+    prev_actions: torch.Tensor  # (L, B, A) the demo's previous action (0 at the trajectory's start)
+
+
+class DemoWindows:
+    def __init__(self, trajs: list[Trajectory], seq_len: int, seed: int = 0):
+        self.trajs, self.seq_len = trajs, seq_len
+        self.starts = np.concatenate([np.stack([np.full(t.length, i), np.arange(t.length)], 1)
+                                      for i, t in enumerate(trajs)])
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def transitions(self) -> int:
+        return int(self.starts.shape[0])
+
+    def sample(self, batch: int) -> Window:
+        picks = self.starts[self.rng.integers(0, len(self.starts), batch)]
+        return self.window(picks)
+
+    def window(self, picks: np.ndarray) -> Window:
+        L, B = self.seq_len, len(picks)
+        t0 = self.trajs[0]
+        obs = {k: np.zeros((L, B, *v.shape[1:]), np.float32) for k, v in t0.obs.items()}
+        act = np.zeros((L, B, t0.actions.shape[1]), np.float32)
+        prev = np.zeros_like(act)
+        mask = np.zeros((L, B), np.float32)
+        starts = np.zeros((L, B), bool)
+        starts[0] = True
+        tasks = np.zeros(B, np.int64)
+        for b, (i, s) in enumerate(picks):
+            t = self.trajs[int(i)]
+            n = min(L, t.length - int(s))
+            for k in obs:
+                obs[k][:n, b] = t.obs[k][s:s + n]
+            act[:n, b] = t.actions[s:s + n]
+            if s > 0:
+                prev[0, b] = t.actions[s - 1]
+            prev[1:n, b] = t.actions[s:s + n - 1]
+            mask[:n, b] = 1.0
+            tasks[b] = t.task_id
+        return Window({k: torch.from_numpy(v) for k, v in obs.items()}, torch.from_numpy(act),
+                      torch.from_numpy(mask), torch.from_numpy(starts), torch.from_numpy(tasks), torch.from_numpy(prev))
+
+    def all_states(self) -> dict[str, torch.Tensor]:
+        """Every recorded observation (for the observation normaliser's statistics)."""
+        return {k: torch.from_numpy(np.concatenate([t.obs[k] for t in self.trajs])) for k in self.trajs[0].obs}

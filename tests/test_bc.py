@@ -1,0 +1,66 @@
+"""Behaviour cloning from oracle demos: the loss falls on the shipped pick demo, the checkpoint is
+scored like a PPO one, resume is exact, bad demo folders are clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hpd_rearrange.config import load_config
+from hpd_rearrange.train import TrainConfig, train
+from hpd_rearrange.train.checkpoint import load_acting_policy, load_checkpoint
+from tests.toy_envs import one_thread
+
+SAMPLE = Path(__file__).parent / "data" / "demos_pick"
+TINY = ["algo=bc", f"bc.demos=[{SAMPLE}]", "bc.seq_len=16", "bc.batch_sequences=8", "bc.lr=3e-3",
+        "bc.log_interval=10", "bc.val_fraction=0.0", "policy.hidden_size=32", "policy.num_layers=1",
+        "policy.state_mlp=[64]", "log.progress=false", "log.tensorboard=false", "log.checkpoint_every=1"]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with one_thread():
+        yield
+
+
+def test_bc_fits_the_demo_and_acts_like_the_expert(tmp_path):
+    run = tmp_path / "bc"
+    summary = train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={run}", "bc.loss=mse",
+                                                    "total_steps=25600"]))  # 200 updates of 8 × 16
+    hist = load_checkpoint(run / "checkpoints" / "last.pt")["history"]
+    assert summary["updates"] == 200 and hist[-1]["train_loss"] < 0.2 * hist[0]["train_loss"], hist
+    import h5py
+
+    from hpd_rearrange.envs.gym_env import observation_space
+
+    policy = load_acting_policy(run / "checkpoints" / "last.pt", observation_space("state", 128), task="pick")
+    with h5py.File(SAMPLE / "chunk_00000.h5") as f:
+        obs = {k: f[f"traj_0/obs/{k}"][:] for k in f["traj_0/obs"]}
+        actions = f["traj_0/actions"][:]
+    policy.reset()
+    acted = np.stack([policy.act({k: v[t] for k, v in obs.items()}) for t in range(40)])
+    err_trained = np.abs(acted - actions[:40]).mean()
+    assert err_trained < 0.5 * np.abs(actions[:40]).mean(), err_trained
+
+
+def test_bc_resume_is_exact_and_bad_demos_are_clear_errors(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={full}", "total_steps=2560"]))
+    train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={part}", "total_steps=1280"]))
+    ckpt = part / "checkpoints" / "last.pt"
+    cfg = load_config(TrainConfig, None, [f"log.run_dir={part}", "total_steps=2560"],
+                      base=load_checkpoint(ckpt)["config"])
+    train(cfg, resume=str(ckpt))
+    a, b = load_checkpoint(full / "checkpoints" / "last.pt"), load_checkpoint(ckpt)
+    assert a["update"] == b["update"] == 20
+    for k, v in a["model"].items():
+        torch.testing.assert_close(v, b["model"][k], msg=k)
+    with pytest.raises(ValueError, match="no demo chunks"):
+        train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={tmp_path / 'x'}", f"bc.demos=[{tmp_path}]"]))
+    with pytest.raises(ValueError, match="observation 'waypoint' is missing"):
+        train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={tmp_path / 'y'}", "env.waypoint_obs=true"]))
+    with pytest.raises(ValueError, match="bc.demos"):
+        train(load_config(TrainConfig, None, ["algo=bc", f"log.run_dir={tmp_path / 'z'}"]))
