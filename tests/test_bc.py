@@ -64,3 +64,24 @@ def test_bc_resume_is_exact_and_bad_demos_are_clear_errors(tmp_path):
         train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={tmp_path / 'y'}", "env.waypoint_obs=true"]))
     with pytest.raises(ValueError, match="bc.demos"):
         train(load_config(TrainConfig, None, ["algo=bc", f"log.run_dir={tmp_path / 'z'}"]))
+
+
+def test_init_from_starts_ppo_from_a_bc_checkpoint(tmp_path):
+    from hpd_rearrange.config import ConfigError
+
+    bc = tmp_path / "bc"
+    train(load_config(TrainConfig, None, [*TINY, f"log.run_dir={bc}", "total_steps=1280"]))
+    bc_model = load_checkpoint(bc / "checkpoints" / "last.pt")["model"]
+    from hpd_rearrange.train import make_trainer
+
+    ppo = ["algo=ppo", "env_kind=toy", "env.obs_mode=state", "env.tasks={pick: 2}", "policy.hidden_size=32",
+           "policy.num_layers=1", "policy.state_mlp=[64]", "ssd.enabled=false", "log.progress=false",
+           "log.tensorboard=false", f"log.run_dir={tmp_path / 'ppo'}", f"init_from={bc / 'checkpoints' / 'last.pt'}"]
+    trainer = make_trainer(load_config(TrainConfig, None, ppo))
+    for k, v in trainer.policy.state_dict().items():
+        torch.testing.assert_close(v, bc_model[k], msg=k)
+    trainer.env.close()
+    with pytest.raises(Exception, match="architecture"):
+        make_trainer(load_config(TrainConfig, None, [*ppo, "policy.hidden_size=16"]))
+    with pytest.raises(ConfigError, match="init_from and finetune"):
+        load_config(TrainConfig, None, [*ppo, "finetune.method=rl", "finetune.prior=x.pt"])

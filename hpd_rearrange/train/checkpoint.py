@@ -237,7 +237,8 @@ def load_prior(path: Path | str, algo: str, signature: dict) -> dict:
     """A fine-tuning prior's policy weights (PPO network / SAC actor), checked against this run's
     architecture `signature`."""
     ckpt = load_checkpoint(path)
-    require_algo(path, ckpt, algo, f"a {algo.upper()} policy prior is needed")
+    if not (algo == "ppo" and ckpt.get("algo") == "bc"):  # BC trains the PPO network: it serves as a prior
+        require_algo(path, ckpt, algo, f"a {algo.upper()} policy prior is needed")
     check_architecture(path, field(path, ckpt, "architecture"), signature)
     return policy_weights(path, ckpt)
 

@@ -55,6 +55,9 @@ class TrainConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    # Start the policy (PPO: the network; SAC: the actor) from this checkpoint's weights — e.g. a
+    # BC policy fine-tuned with SSD. Only at the start of a run (a --resume has its own weights).
+    init_from: str = ""
     total_steps: int = 10_000  # environment steps over all envs and ranks (a few CPU minutes in state mode)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present) | "cpu" | "cuda"
@@ -76,5 +79,10 @@ class TrainConfig:
             raise ValueError(f"total_steps: must be >= 1, got {self.total_steps}")
         if self.torch_threads < 0:
             raise ValueError(f"torch_threads: must be >= 0 (0: torch's default), got {self.torch_threads}")
+        if self.init_from and self.finetune.active:
+            raise ValueError("init_from and finetune.method both set the starting policy; finetune starts from "
+                             "finetune.prior, so leave init_from empty")
+        if self.init_from and self.algo == "bc":
+            raise ValueError("init_from is for the RL trainers (algo ppo / sac)")
         if self.finetune.active and not self.finetune.prior:
             raise ValueError(f"finetune.method {self.finetune.method!r} needs finetune.prior (a checkpoint path)")

@@ -121,6 +121,8 @@ class SACTrainer:
             ssd.check_tasks(task_names)
         self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device, layout=self.layout,
                          ssd=ssd, task_names=task_names)
+        if cfg.init_from and not resume:
+            self.agent.actor.load_state_dict(load_prior(cfg.init_from, "sac", self.signature(obs_dim)))
         self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed,
                                    map_slice=self.layout.map_slice,
                                    relevance_dim=len(task_names) - 1 if self.agent.ssd is not None else 0)

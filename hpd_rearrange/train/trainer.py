@@ -246,6 +246,8 @@ class PPOTrainer:
             self.prior = copy.deepcopy(self.policy).requires_grad_(False)
             if cfg.finetune.reinit_value and ckpt is None:
                 reinit_value_head(self.policy)
+        if cfg.init_from and ckpt is None:
+            load_weights(cfg.init_from, self.policy, load_prior(cfg.init_from, "ppo", self.policy.signature()))
         dist_utils.broadcast_module(self.policy, info)
         n_per_rank = env.num_envs * cfg.ppo.rollout_steps
         self.steps_per_update = n_per_rank * info.world_size
