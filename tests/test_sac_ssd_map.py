@@ -189,6 +189,10 @@ def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
     assert doc["episodes"] == 2 and doc["reduced"] and len(doc["runs"][0]["episodes"]) == 2
     assert set(doc["summary"]) >= {"AIKF", "ABC", "TCR", "PSR"} and doc["runs"][0]["step"] == 96
     assert "| tiny (1 seed) |" in (out / "task1.md").read_text()
+    # the top-down picture of a checkpoint's rollout
+    assert mapmm_main(["draw", "task1", "--index", "0", "--out", str(tmp_path / "draw"), "--rollout",
+                       "--checkpoint", str(run / "checkpoints" / "last.pt")]) == 0
+    assert (tmp_path / "draw" / "task1-s1001-000000_map.png").stat().st_size > 5000
 
     # a checkpoint with another map encoder, and a foreign (rearrangement) checkpoint: one error line
     capsys.readouterr()

@@ -9,9 +9,10 @@
   reference [--task task1 task2] [--num N] [--out-dir eval/mapmm] [--envs K]
       Run the scripted reference (reference.py) on the pinned evaluation sets; writes
       reference.json (per-episode records + metrics) and reference.md (Table I layout).
-  draw {task1,task2,PATH} --out DIR [--index K] [--rollout] [--mp4]
+  draw {task1,task2,PATH} --out DIR [--index K] [--rollout] [--mp4] [--checkpoint CKPT]
       <episode>_map.png (top-down), <episode>_local.png (the 30 × 30 map at the start);
-      --rollout plays the reference and draws its base path and failures; --mp4 also writes a video.
+      --rollout plays the reference (or --checkpoint's policy) and draws its base path and
+      failures; --mp4 also writes a video.
   bench [--envs 32 64 128 256] [--steps 200] [--task task1] [--threads 1]
       Env steps/s of MapMMVecEnv in one process with uniform random actions.
   eval --task {task1,task2} --checkpoint A.pt [B.pt ...] [--name NAME] [--num N] [--stochastic]
@@ -135,8 +136,15 @@ def _cmd_draw(args) -> int:
     trace = None
     if args.rollout or args.mp4:
         torch.set_num_threads(1)
-        recs, traces = run_reference([ep], ds.task, trace_rows=(0,))
-        trace = traces[0]
+        if args.checkpoint:
+            from .draw import Trace
+            from .evaluate import CheckpointPolicy, play_episodes
+
+            trace = Trace()
+            recs = play_episodes([ep], ds.task, CheckpointPolicy(args.checkpoint), traces={0: trace})
+        else:
+            recs, traces = run_reference([ep], ds.task, trace_rows=(0,))
+            trace = traces[0]
         print(json.dumps(recs[0]))
     episode_png(ep, out / f"{ep.episode_id}_map.png", trace)
     if args.mp4:
@@ -248,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--index", type=non_negative_int, default=0)
     d.add_argument("--rollout", action="store_true")
     d.add_argument("--mp4", action="store_true")
+    d.add_argument("--checkpoint", default=None, help="roll out this SAC checkpoint instead of the reference")
     b = sub.add_parser("bench", help="env steps/s")
     b.add_argument("--envs", type=positive_int, nargs="+", default=[32, 64, 128, 256])
     b.add_argument("--steps", type=positive_int, default=200)

@@ -51,8 +51,10 @@ class CheckpointPolicy:
 
 
 def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy, num_envs: int | None = None,
-                  progress: bool = False, desc: str = "eval") -> list[dict]:
-    """Every episode once; records in the episodes' order."""
+                  progress: bool = False, desc: str = "eval", traces: dict | None = None) -> list[dict]:
+    """Every episode once; records in the episodes' order. `traces`: {episode index: draw.Trace}
+    to fill with those episodes' base path, gripper, failures and local maps (for pictures)."""
+    traces = traces if traces is not None else {}
     if not episodes:
         raise ValueError("play_episodes: no episodes")
     records: list[dict | None] = [None] * len(episodes)
@@ -71,8 +73,21 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
             action = policy(obs, env)
             if action.shape != (len(chunk), 2):
                 raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected {(len(chunk), 2)}")
+            for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
+                if tr is not None and live[r]:
+                    tr.base.append(env.base[r].tolist())
+                    tr.grip.append(env.achieved_world()[r, :2].tolist())
             obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
             done = (term | trunc) & live
+            for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
+                if tr is not None and live[r]:
+                    seen = info["final_obs"] if bool(done[r]) else obs
+                    tr.ik_failure.append(bool(info["ik_failure"][r]))
+                    tr.base_collision.append(bool(info["base_collision"][r]))
+                    tr.door_angle.append(float(info["door_angle"][r]))
+                    tr.local_maps.append(seen["local_map"][r, 0].numpy().copy())
+                    if bool(done[r]):
+                        tr.success = bool(info["success"][r])
             for r in done.nonzero().flatten().tolist():
                 records[start + r] = {"episode_id": chunk[r].episode_id, "ik_failures": int(info["ik_failures"][r]),
                                       "base_collisions": int(info["base_collisions"][r]),
