@@ -14,6 +14,9 @@ from ..policy import distributions as D
 class BCConfig:
     demos: list[str] = field(default_factory=list)  # demo folders (python -m hpd_rearrange.oracle demos)
     seq_len: int = 32
+    # Whole trajectories from their first step (seq_len = the longest; the recurrent state then
+    # sees exactly what it sees when the policy acts), rather than windows from random steps.
+    full_episodes: bool = False
     batch_sequences: int = 16
     lr: float = 3e-4
     loss: str = "nll"  # "nll" | "mse"

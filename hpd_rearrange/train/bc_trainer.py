@@ -62,12 +62,13 @@ class BCTrainer:
         trajs = load_demos(bc.demos, space, ACTION_DIM)
         order = np.random.default_rng(bc.seed).permutation(len(trajs))
         n_val = int(round(bc.val_fraction * len(trajs))) if len(trajs) > 1 else 0
-        self.val = DemoWindows([trajs[i] for i in order[:n_val]], bc.seq_len, bc.seed + 1) if n_val else None
-        self.windows = DemoWindows([trajs[i] for i in order[n_val:]], bc.seq_len, bc.seed)
+        self.val = (DemoWindows([trajs[i] for i in order[:n_val]], bc.seq_len, bc.seed + 1, bc.full_episodes)
+                    if n_val else None)
+        self.windows = DemoWindows([trajs[i] for i in order[n_val:]], bc.seq_len, bc.seed, bc.full_episodes)
         self.num_demos = (len(trajs) - n_val, n_val)
         self.policy.update_obs_stats(self.windows.all_states())
         self.opt = torch.optim.Adam(self.policy.parameters(), lr=bc.lr)
-        self.per_update = bc.batch_sequences * bc.seq_len
+        self.per_update = bc.batch_sequences * self.windows.seq_len
         self.total_updates = max(1, math.ceil(cfg.total_steps / self.per_update))
         self.update, self.history = 0, []
         self.run_dir = Path(cfg.log.run_dir)
@@ -100,7 +101,7 @@ class BCTrainer:
     def val_loss(self) -> float | None:
         if self.val is None:
             return None
-        picks = self.val.starts[:: max(1, self.cfg.bc.seq_len)]
+        picks = self.val.starts if self.cfg.bc.full_episodes else self.val.starts[:: max(1, self.val.seq_len)]
         return float(bc_loss(self.policy, self.val.window(picks), self.cfg.bc.loss))
 
     def run(self) -> dict:

@@ -88,15 +88,23 @@ class Window:
 
 
 class DemoWindows:
-    def __init__(self, trajs: list[Trajectory], seq_len: int, seed: int = 0):
-        self.trajs, self.seq_len = trajs, seq_len
-        self.starts = np.concatenate([np.stack([np.full(t.length, i), np.arange(t.length)], 1)
-                                      for i, t in enumerate(trajs)])
+    """Windows of `seq_len` steps from random steps, or (`full_episodes`) whole trajectories from
+    their first step, `seq_len` then being the longest trajectory's length."""
+
+    def __init__(self, trajs: list[Trajectory], seq_len: int, seed: int = 0, full_episodes: bool = False):
+        self.trajs = trajs
+        self.seq_len = max(t.length for t in trajs) if full_episodes else seq_len
+        if full_episodes:
+            self.starts = np.stack([np.arange(len(trajs)), np.zeros(len(trajs), dtype=np.int64)], 1)
+        else:
+            self.starts = np.concatenate([np.stack([np.full(t.length, i), np.arange(t.length)], 1)
+                                          for i, t in enumerate(trajs)])
+        self._transitions = sum(t.length for t in trajs)
         self.rng = np.random.default_rng(seed)
 
     @property
     def transitions(self) -> int:
-        return int(self.starts.shape[0])
+        return int(self._transitions)
 
     def sample(self, batch: int) -> Window:
         picks = self.starts[self.rng.integers(0, len(self.starts), batch)]
