@@ -85,3 +85,24 @@ def test_init_from_starts_ppo_from_a_bc_checkpoint(tmp_path):
         make_trainer(load_config(TrainConfig, None, [*ppo, "policy.hidden_size=16"]))
     with pytest.raises(ConfigError, match="init_from and finetune"):
         load_config(TrainConfig, None, [*ppo, "finetune.method=rl", "finetune.prior=x.pt"])
+
+
+def test_bc_loss_dimension_weights():
+    from hpd_rearrange.algos.bc import bc_loss
+    from hpd_rearrange.envs.gym_env import observation_space
+    from hpd_rearrange.policy import PolicyConfig, RecurrentActorCritic
+    from hpd_rearrange.train.demo_data import DemoWindows, load_demos
+
+    space = observation_space("state", 128)
+    policy = RecurrentActorCritic(PolicyConfig(hidden_size=16, num_layers=1, state_mlp=[16]), space, 10, 5)
+    w = DemoWindows(load_demos([SAMPLE], space, 10), 8, full_episodes=True).sample(2)
+    assert w.actions.shape[0] == 177 and bool(w.episode_starts[0].all()) and not bool(w.episode_starts[1:].any())
+    for loss in ("nll", "mse"):
+        base = bc_loss(policy, w, loss)
+        torch.testing.assert_close(bc_loss(policy, w, loss, [1.0] * 10), base)
+        assert float(bc_loss(policy, w, loss, [0.0] * 10)) == 0.0
+        grasp_only = bc_loss(policy, w, loss, [0.0] * 9 + [1.0])
+        rest = bc_loss(policy, w, loss, [1.0] * 9 + [0.0])
+        torch.testing.assert_close(grasp_only + rest, base)
+    with pytest.raises(ValueError, match="dim_weights"):
+        bc_loss(policy, w, "mse", [1.0] * 3)

@@ -102,7 +102,7 @@ class BCTrainer:
         if self.val is None:
             return None
         picks = self.val.starts if self.cfg.bc.full_episodes else self.val.starts[:: max(1, self.val.seq_len)]
-        return float(bc_loss(self.policy, self.val.window(picks), self.cfg.bc.loss))
+        return float(bc_loss(self.policy, self.val.window(picks), self.cfg.bc.loss, self.cfg.bc.dim_weights))
 
     def run(self) -> dict:
         from .trainer import StopSignals, remove_stale_temp_files
@@ -129,7 +129,7 @@ class BCTrainer:
             with stop:
                 while self.update < self.total_updates:
                     self.policy.train()
-                    loss = bc_loss(self.policy, self.windows.sample(bc.batch_sequences), bc.loss)
+                    loss = bc_loss(self.policy, self.windows.sample(bc.batch_sequences), bc.loss, bc.dim_weights)
                     if not bool(torch.isfinite(loss.detach())):
                         raise FloatingPointError(f"BC update {self.update}: loss is {float(loss)}")
                     self.opt.zero_grad()
