@@ -1,12 +1,22 @@
 """The offline base planner of the scripted reference, and the planned reference on pinned episodes
-that the reactive A* reference failed (task1 #12: 20 IK failures; #0: 20 IK failures)."""
+that the reactive A* reference failed (task1 #12: 20 IK failures; #0: 20 IK failures), and on
+Task 2 episodes the first planned reference failed (task2 #0: progress stuck at an in-place turn;
+#71: the arm slid into another IK branch after close poses)."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from hpd_rearrange.mapmm.planner import MAX_ANG, MAX_LIN, gripper_progress, plan_base, reach_table
+from hpd_rearrange.mapmm.planner import (
+    D_COARSE,
+    JOINT_MARGIN,
+    MAX_ANG,
+    MAX_LIN,
+    gripper_progress,
+    plan_base,
+    reach_table,
+)
 from hpd_rearrange.mapmm.reference import run_reference
 from hpd_rearrange.mapmm.spec import load_eval_set
 
@@ -16,9 +26,22 @@ torch.set_num_threads(1)
 def test_reach_table_holds_the_carry_pose_and_not_far_poses():
     tab = reach_table()
     assert 0.2 < tab.mean() < 0.9
+    d = list(D_COARSE)
+    i75, i65, i85 = d.index(0.75), d.index(0.65), d.index(0.85)
     # around the carry pose (d 0.75 m, z 0.9–1.0, α 0, ρ 0) reachable; nothing at ρ ±120° with α ∓75°
-    assert tab[2:, 3, 5, 6].all() and tab[1:3, 2:5, 5, 6].all()
+    assert tab[2:, i75, 5, 6].all() and tab[1:3, i65:i85 + 1, 5, 6].all()
     assert not tab[:, :, 0, -1].any() and not tab[:, :, -1, 0].any()
+
+
+def test_strict_reach_drops_poses_that_press_a_joint_limit():
+    loose, strict = reach_table(), reach_table(JOINT_MARGIN)
+    assert (strict <= loose).all() and strict.sum() < loose.sum()
+    d = list(D_COARSE)
+    # the carry pose keeps its margin; the cells that lose it are mostly close poses (the wrist
+    # flex at its stop)
+    assert strict[2:, d.index(0.75), 5, 6].all()
+    dist = np.broadcast_to(D_COARSE[None, :, None, None], loose.shape)
+    assert dist[loose & ~strict].mean() < dist[strict].mean() - 0.05
 
 
 def test_progress_ends_at_the_last_goal_and_moves_at_most_one_step():
@@ -45,3 +68,39 @@ def test_planned_reference_solves_a_pinned_episode_the_astar_one_failed():
     ep = load_eval_set("task1").episodes[12]
     recs, _ = run_reference([ep], "task1")
     assert recs[0]["completed"] and recs[0]["ik_failures"] == 0 and recs[0]["base_collisions"] == 0, recs
+
+
+def test_task2_plan_pays_for_non_strict_states(monkeypatch):
+    # task2 #71 failed with 20 IK failures after the door: close poses earlier had slid the arm
+    # into another branch. With a door, the plan avoids non-strict states where it can.
+    from hpd_rearrange.mapmm import planner
+
+    ep = load_eval_set("task2").episodes[71]
+    p = plan_base(ep)
+    monkeypatch.setattr(planner, "STRICT_COST", 0.0)
+    p0 = plan_base(ep)
+    assert p["bad_states"] == 0 and p["loose_states"] < p0["loose_states"], (p["loose_states"], p0["loose_states"])
+
+
+def test_progress_follows_the_desired_pose_through_an_in_place_turn():
+    # task2 #0: after the pick the path turns in place at the pre-pose; a position-only match
+    # stuck there, the base stopped and the episode ended at 20 IK failures.
+    from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
+    from hpd_rearrange.mapmm.reference import ReferencePolicy
+
+    ep = load_eval_set("task2").episodes[0]
+    env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"main": 1}), episodes=[ep])
+    env.reset(seed=0)
+    pol = ReferencePolicy(env)
+    D = pol.plan(ep)["poses"]
+    worst = 0.0
+    for t in range(230):
+        act = pol.act()
+        if t >= env.cfg.head_start_steps:
+            des = env.motion.desired[0].numpy()
+            k = pol._k[0]
+            worst = max(worst, float(np.linalg.norm(D[k, :3] - des[:3])), 1.0 - abs(float(D[k, 3:7] @ des[3:7])))
+        _, _, term, trunc, info = env.step(act)
+        assert not bool(term[0] | trunc[0]) and not bool(info["ik_failure"][0])
+    assert int(info["goal_index"][0]) >= 1  # past the pick
+    assert worst < 1e-3, worst

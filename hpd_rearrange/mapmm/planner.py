@@ -9,18 +9,27 @@ the whole gripper path are known in advance).
 2. Reachability (`reach_table`). The same batched IK (`FetchArm.solve`, from the carry joints,
    40 iterations) on a grid of level gripper poses relative to the base: distance d from the base
    centre, bearing α, the gripper's yaw relative to the base ρ, height z. A cell counts as
-   reachable when the solve ends well inside N²M²'s tolerance (≤ 5 mm, rotation error ≤ 1e-3).
+   reachable when the solve ends well inside N²M²'s tolerance (≤ 5 mm, rotation error ≤ 1e-3),
+   and as strict when, in addition, every bounded joint stays `JOINT_MARGIN` inside its limits.
+   Non-strict cells (mostly close poses, d ≲ 0.65 m, where the wrist flex presses its stop) are
+   where the env's IK, which tracks from the current joints, slides along the arm's null space
+   into another branch (upper-arm roll near ±1.5, shoulder pan at its limit) and fails many steps
+   later at a pose that is easy from the carry joints (Task 2 #31, #71, #6 before this check).
+   Only episodes with a door (the handle's grasp and arc turn the gripper a long way relative to
+   the base) pay for non-strict states; in Task 1 the cost made plans slide sideways instead
+   (more base collisions on Task 1 #6–#20), so Task 1 plans as before.
 3. Dynamic programming over keyframes (every `KEY_STEPS` steps of D): the state is a base pose
    relative to the keyframe's gripper pose (d, α, ρ on a fine grid: 0.05 m, 7.5°, 10°).
    A state is valid when the coarse reachability table holds it (every surrounding coarse corner
    reachable, at both bracketing heights), its footprint is `MARGIN` clear of the static map and
-   of the door leaf at that keyframe's angle. A transition moves to a neighbouring state (±1 in d
-   and α, ±2 in ρ); its cost counts the base motion (path length, turning, reversing), its
+   of the door leaf at that keyframe's angle. A transition moves to a neighbouring state (±1 in d,
+   ±2 in α, ±3 in ρ); its cost counts the base motion (path length, turning, reversing), its
    non-holonomic part (the endpoint's deviation from a constant-curvature arc: a diff drive
    cannot slide sideways), and infeasible speeds (more than 90% of 0.2 m/s or 1 rad/s over the
    keyframe's steps) with a large penalty; every state adds a comfort cost (bearing, relative
-   yaw, distance away from 0.7 m) and a clearance cost. The head start (`head_start_steps`, the
-   gripper waiting at the carry pose) gives extra transitions at keyframe 0 from the start pose.
+   yaw, distance away from 0.7 m), a clearance cost, and `STRICT_COST` when it is not strict.
+   The head start (`head_start_steps`, the gripper waiting at the carry pose) gives extra
+   transitions at keyframe 0 from the start pose.
 The result is a base pose per step of D (keyframes joined linearly), which the reference tracks.
 """
 
@@ -47,56 +56,51 @@ D_FINE = np.round(np.arange(0.45, 0.951, 0.05), 4)
 A_FINE = np.radians(np.arange(-67.5, 67.51, 7.5))
 R_FINE = np.radians(np.arange(-110.0, 110.01, 10.0))
 # Coarse reachability grid.
-D_COARSE = np.round(np.arange(0.45, 0.951, 0.1), 4)
+D_COARSE = np.round(np.arange(0.45, 0.951, 0.05), 4)
 A_COARSE = np.radians(np.arange(-75.0, 75.01, 15.0))
 R_COARSE = np.radians(np.arange(-120.0, 120.01, 20.0))
 Z_COARSE = np.array([0.7, 0.8, 0.9, 1.0])  # the path's heights lie in [0.7, 1.0]
 MAX_LIN = 0.9 * 0.2 * 0.1  # m per step the plan may ask of the base
 MAX_ANG = 0.9 * 1.0 * 0.1  # rad per step
+JOINT_MARGIN = 0.1  # rad: a "strict" cell's IK solution keeps this far from every bounded joint's limit
+NEIGHBOURS = (1, 2, 3)  # a transition's reach in fine cells of d, α, ρ per keyframe
+STRICT_COST = 4.0  # per keyframe in a reachable but not strict state (episodes with a door only, see 2.)
 
 
 @lru_cache(maxsize=1)
-def reach_table() -> np.ndarray:
-    """bool (len(Z_COARSE), len(D_COARSE), len(A_COARSE), len(R_COARSE)): the level gripper pose at
-    (d, α, ρ, z) relative to the base is reachable by the env's IK."""
+def _reach_solve() -> tuple[np.ndarray, np.ndarray]:
+    """The IK on the coarse grid: (solved, smallest distance of a bounded joint to its limit), both
+    shaped (len(Z_COARSE), len(D_COARSE), len(A_COARSE), len(R_COARSE))."""
     arm = shared_arm()
     z, d, a, r = np.meshgrid(Z_COARSE, D_COARSE, A_COARSE, R_COARSE, indexing="ij")
     pos = torch.tensor(np.stack([d * np.cos(a), d * np.sin(a), z], -1).reshape(-1, 3), dtype=torch.float32)
     half = torch.tensor(r.reshape(-1) / 2, dtype=torch.float32)
     quat = torch.stack([half.cos(), torch.zeros_like(half), torch.zeros_like(half), half.sin()], -1)
     seed = arm.carry_joints().expand(pos.shape[0], -1)
-    _, pe, re, _ = arm.solve(pos, quat, seed, iters=40, tol_pos=1e-4, tol_rot=1e-4)
+    q, pe, re, _ = arm.solve(pos, quat, seed, iters=40, tol_pos=1e-4, tol_rot=1e-4)
     ok = (pe <= 0.005) & (re <= 1e-3)
-    return ok.numpy().reshape(z.shape)
+    bounded = ~arm.continuous
+    margin = torch.minimum(q - arm.lower, arm.upper - q)[:, bounded].min(-1).values
+    return ok.numpy().reshape(z.shape), margin.numpy().reshape(z.shape)
 
 
-@lru_cache(maxsize=1)
-def _fine_reach() -> np.ndarray:
+def reach_table(margin: float = 0.0) -> np.ndarray:
+    """bool (len(Z_COARSE), len(D_COARSE), len(A_COARSE), len(R_COARSE)): the level gripper pose at
+    (d, α, ρ, z) relative to the base is reachable by the env's IK, with every bounded joint at
+    least `margin` (rad) inside its limits."""
+    ok, m = _reach_solve()
+    return ok & (m >= margin)
+
+
+@lru_cache(maxsize=2)
+def _fine_reach(margin: float = 0.0) -> np.ndarray:
     """bool (len(Z_COARSE), nD, nA, nR) on the fine grid: all surrounding coarse corners reachable."""
-    tab = reach_table()
-    out = np.ones((len(Z_COARSE), len(D_FINE), len(A_FINE), len(R_FINE)), dtype=bool)
+    tab = reach_table(margin)
     for axis, (fine, coarse) in enumerate(((D_FINE, D_COARSE), (A_FINE, A_COARSE), (R_FINE, R_COARSE))):
         lo = np.clip(np.searchsorted(coarse, fine + 1e-9) - 1, 0, len(coarse) - 1)
         hi = np.clip(np.searchsorted(coarse, fine - 1e-9), 0, len(coarse) - 1)
-        out_idx = [slice(None)] * 4
-        del out_idx  # (readability)
-        shape = [1, 1, 1, 1]
-        shape[axis + 1] = len(fine)
-        if axis == 0:
-            tab = np.minimum(tab[:, lo], tab[:, hi])
-        elif axis == 1:
-            tab = np.minimum(tab[:, :, lo], tab[:, :, hi])
-        else:
-            tab = np.minimum(tab[:, :, :, lo], tab[:, :, :, hi])
-    return out & tab
-
-
-def _z_ok(z: np.ndarray) -> np.ndarray:
-    """(K, nD, nA, nR): reachable at both coarse heights bracketing each keyframe's z."""
-    fine = _fine_reach()
-    lo = np.clip(np.searchsorted(Z_COARSE, z) - 1, 0, len(Z_COARSE) - 1)
-    hi = np.clip(lo + 1, 0, len(Z_COARSE) - 1)
-    return fine[lo] & fine[hi]
+        tab = np.minimum(np.take(tab, lo, axis=axis + 1), np.take(tab, hi, axis=axis + 1))
+    return tab
 
 
 def gripper_progress(ep: MapEpisode, cfg: MapMMConfig | None = None) -> dict:
@@ -178,7 +182,8 @@ def _states() -> dict:
     compact[full] = np.arange(len(full))
     nd, na, nr = shape
     di, ai, ri = np.unravel_index(full, shape)
-    offs = [(i, j, k) for i in (-1, 0, 1) for j in (-2, -1, 0, 1, 2) for k in (-3, -2, -1, 0, 1, 2, 3)]
+    nd_, na_, nr_ = NEIGHBOURS
+    offs = [(i, j, k) for i in range(-nd_, nd_ + 1) for j in range(-na_, na_ + 1) for k in range(-nr_, nr_ + 1)]
     pred = np.full((len(offs), len(full)), -1, dtype=np.int64)
     for o, (i, j, k) in enumerate(offs):
         pi, pj, pk = di - i, ai - j, ri - k
@@ -188,7 +193,9 @@ def _states() -> dict:
     d, a, r = (v[full] for v in _grid_states())
     comfort = 0.5 * (a / 0.6) ** 2 + 0.5 * (r / 0.8) ** 2 + 0.5 * ((d - 0.7) / 0.15) ** 2
     reach = _fine_reach().reshape(len(Z_COARSE), -1)[:, full]
-    return {"full": full, "pred": pred, "d": d, "a": a, "r": r, "comfort": comfort, "reach": reach, "shape": shape}
+    strict = _fine_reach(JOINT_MARGIN).reshape(len(Z_COARSE), -1)[:, full]
+    return {"full": full, "pred": pred, "d": d, "a": a, "r": r, "comfort": comfort, "reach": reach, "strict": strict,
+            "shape": shape}
 
 
 def _state_poses(g: np.ndarray) -> np.ndarray:
@@ -203,8 +210,8 @@ def _state_poses(g: np.ndarray) -> np.ndarray:
     return np.stack([bx, by, _wrap(th)], -1)
 
 
-def _z_ok_states(z: np.ndarray) -> np.ndarray:
-    reach = _states()["reach"]
+def _z_ok_states(z: np.ndarray, key: str = "reach") -> np.ndarray:
+    reach = _states()[key]
     lo = np.clip(np.searchsorted(Z_COARSE, z) - 1, 0, len(Z_COARSE) - 1)
     hi = np.clip(lo + 1, 0, len(Z_COARSE) - 1)
     return reach[lo] & reach[hi]
@@ -228,8 +235,9 @@ def _transition(p0, p1, steps, c0=None, s0=None):
 def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | None = None) -> dict:
     """The planned base pose for every step of the gripper path (see the module docstring).
 
-    Returns {"poses": D (T+1, 7), "base": (T+1, 3), "cost": total, "penalty": sum of invalid-state
-    and infeasible-speed penalties along the plan (0 for a clean plan)}."""
+    Returns {"poses": D (T+1, 7), "base": (T+1, 3), "cost": total, "bad_states": keyframes in an
+    unreachable or uncleared state (0 for a clean plan), "loose_states": keyframes in a reachable
+    state whose IK solution comes within JOINT_MARGIN of a joint limit, …}."""
     cfg = cfg or MapMMConfig()
     prog = progress or gripper_progress(ep, cfg)
     D, angle = prog["poses"], prog["door_angle"]
@@ -248,7 +256,9 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
             cl[k] = np.minimum(cl[k], dl)
     st = _states()
     reach = _z_ok_states(g[:, 2])
+    strict = _z_ok_states(g[:, 2], "strict")
     state_cost = (st["comfort"][None] + 3.0 * np.maximum(0.5 - cl, 0.0) + 300.0 * (~reach)
+                  + (STRICT_COST if ep.door is not None else 0.0) * (reach & ~strict)
                   + 3000.0 * (cl < need) + 3000.0 * np.maximum(need - cl, 0.0) / 0.05)
     # Keyframe 0: from the start pose during the head start.
     start = np.array(ep.robot_start, dtype=np.float64)
@@ -272,6 +282,7 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
         idx[k - 1] = back[k, idx[k]]
     kb = P[np.arange(K), idx]  # (K, 3)
     pen = float(((~reach[np.arange(K), idx]) | (cl[np.arange(K), idx] < need)).sum())
+    loose = int((reach & ~strict)[np.arange(K), idx].sum())
     # Per step: linear in position, shortest-arc in yaw between keyframes.
     base = np.zeros((T + 1, 3))
     t = np.arange(T + 1)
@@ -285,7 +296,7 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     else:
         base[:] = kb[0]
     return {"poses": D, "goals": prog["goals"], "base": base, "keys": keys, "key_base": kb,
-            "cost": float(acc[last]), "bad_states": pen,
+            "cost": float(acc[last]), "bad_states": pen, "loose_states": loose,
             "relative": np.stack(np.unravel_index(st["full"][idx], st["shape"]), 1)}
 
 

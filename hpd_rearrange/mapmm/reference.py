@@ -272,11 +272,13 @@ class AStarReferencePolicy:
 class ReferencePolicy:
     """The planned reference: per episode, `planner.plan_base` gives a base pose for every step of
     the gripper's (base-independent) desired path; each step the policy finds where on that path
-    the desired pose is (progress k), and tracks the plan with a Kanayama controller: reference
+    the desired pose is (progress k, matched on position and orientation in a short window ahead:
+    at a via pose the path can turn in place), and tracks the plan with a Kanayama controller: reference
     pose B(k), feed-forward B(k) → B(k+1) (none while the desired pose waits at a goal or during
     the head start, when the reference slides from the start pose to B(0))."""
 
     KX, KY, KTH = 4.0, 60.0, 5.0
+    ROT_WEIGHT = 0.2  # m per rad in the progress match
 
     def __init__(self, env: MapMMVecEnv):
         self.env = env
@@ -312,8 +314,11 @@ class ReferencePolicy:
             D, B = p["poses"], p["base"]
             T = len(D) - 1
             k0 = self._k[r]
-            win = D[k0:min(k0 + 4, T + 1), :3]
-            k = k0 + int(np.argmin(np.linalg.norm(win - desired[r, :3], axis=1)))
+            win = D[k0:min(k0 + 4, T + 1)]
+            # Match position and orientation: at a via pose the path can turn in place (same
+            # position for many steps), where a position-only match would stick at the first one.
+            rot = 2.0 * np.arccos(np.abs(win[:, 3:7] @ desired[r, 3:7]).clip(max=1.0))  # rad
+            k = k0 + int(np.argmin(np.linalg.norm(win[:, :3] - desired[r, :3], axis=1) + self.ROT_WEIGHT * rot))
             self._k[r] = k
             if t < cfg.head_start_steps:
                 h = max(cfg.head_start_steps, 1)
