@@ -87,15 +87,49 @@ def _cmd_stats(args) -> int:
     return 0
 
 
+def reference_markdown(results: dict, notes: str = "") -> str:
+    """reference.md from the results of `reference` (per task: metrics, seconds, episode records)."""
+    from .metrics import summarize_runs, table_markdown
+
+    table = {t: summarize_runs([r["episodes"]]) for t, r in results.items()}
+    secs = sum(r["seconds"] for r in results.values())
+    per_task = ", ".join(f"{t} {r['seconds']:.0f} s" for t, r in results.items())
+    lines = ["# Map-based system: scripted reference on the evaluation sets", "",
+             "The planned reference (`ReferencePolicy`, `hpd_rearrange/mapmm/reference.py`): the base trajectory is "
+             "planned offline per episode (`planner.py`: dynamic programming over base poses relative to the gripper "
+             "from which the env's own IK reaches each upcoming desired gripper pose, clear of the map and the door "
+             "leaf), then tracked; the env, its motion generator, IK and failure rules are unchanged. The reference "
+             "and the env are deterministic, so a run is the same for every seed: one run, std 0.", "",
+             f"Command: `python -m hpd_rearrange.mapmm reference` ({', '.join(results)}; "
+             f"{', '.join(str(r['metrics']['episodes']) for r in results.values())} episodes; one torch thread). "
+             f"Wall time {secs / 60:.1f} min ({per_task}). "
+             "Per-episode records: `reference.json`.", "",
+             table_markdown({"Scripted reference (planned)": table}, tuple(results)).rstrip(), ""]
+    goal = [f"{t.replace('task', 'Task ')} {'met' if r['metrics']['TCR'] >= 98 else '**not met**'} "
+            f"({r['metrics']['TCR']:.0f}%)" for t, r in results.items()]
+    lines += [f"**Goal (TCR ≥ 98% on both sets):** {', '.join(goal)}.", ""]
+    for t, r in results.items():
+        name = t.replace("task", "Task ")
+        missed = [f"#{k} ({e['ik_failures']} IK failures, {e['base_collisions']} base collisions, {e['length']} steps)"
+                  for k, e in enumerate(r["episodes"]) if not e["completed"]]
+        flawed = [f"#{k}" for k, e in enumerate(r["episodes"])
+                  if e["completed"] and (e["ik_failures"] or e["base_collisions"])]
+        lines.append(f"- {name}: not completed: {', '.join(missed) or 'none'}; completed with failures: "
+                     f"{', '.join(flawed) or 'none'}.")
+    if notes:
+        lines += ["", notes.strip()]
+    return "\n".join(lines) + "\n"
+
+
 def _cmd_reference(args) -> int:
     import torch
 
-    from .metrics import episode_metrics, summarize_runs, table_markdown
+    from .metrics import episode_metrics
     from .reference import run_reference
 
     torch.set_num_threads(args.threads)
-    out = args.out_dir or eval_dir()
-    results, table = {}, {}
+    out = Path(args.out_dir) if args.out_dir else eval_dir()
+    results = {}
     for task in args.task:
         ds = load_eval_set(task)
         eps = ds.episodes[:args.num] if args.num else ds.episodes
@@ -104,13 +138,10 @@ def _cmd_reference(args) -> int:
         m = episode_metrics(recs)
         results[task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs,
                          "set": str(eval_set_path(task).relative_to(eval_dir().parents[1]))}
-        table[task] = summarize_runs([recs])
         print(f"{task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%  "
               f"({m['episodes']} episodes, {time.time() - t0:.0f} s)")
-    md = ("# Map-based system: scripted reference on the evaluation sets\n\n"
-          "Privileged base placement (A* on the occupancy map) with the env's own motion generator and IK "
-          "(`python -m hpd_rearrange.mapmm reference`). The reference and the env are deterministic, so a run "
-          "is the same for every seed: one run, std 0.\n\n" + table_markdown({"Scripted reference (A*)": table}))
+    notes_file = out / "reference_notes.md"
+    md = reference_markdown(results, notes_file.read_text() if notes_file.is_file() else "")
     atomic_write_text(Path(out) / "reference.json", json.dumps(results, indent=1) + "\n")
     atomic_write_text(Path(out) / "reference.md", md)
     print(md)

@@ -354,6 +354,18 @@ def _lerp_pose(a, b, f):
     return np.array([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), _wrap(a[2] + f * _wrap(b[2] - a[2]))])
 
 
+class _ReferenceOnEnv:
+    """`evaluate.play_episodes`' policy interface for the reference, which reads its env's state."""
+
+    def __init__(self):
+        self.env, self.policy = None, None
+
+    def __call__(self, obs, env: MapMMVecEnv) -> torch.Tensor:
+        if env is not self.env:  # a new chunk of episodes: a new env
+            self.env, self.policy = env, ReferencePolicy(env)
+        return self.policy.act()
+
+
 def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | None = None, progress: bool = False,
                   trace_rows: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
     """Play every episode once with the reference; returns (episode records, traces by episode index).
@@ -361,53 +373,9 @@ def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | No
     Records: {"episode_id", "ik_failures", "base_collisions", "completed", "length", "return"}.
     """
     from .draw import Trace
-    from .env import MapMMConfig
+    from .evaluate import play_episodes
 
-    records: list[dict | None] = [None] * len(episodes)
-    traces: dict[int, Trace] = {}
-    num_envs = min(num_envs or len(episodes), len(episodes))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(episodes), desc=f"reference {main_task}")
-    for start in range(0, len(episodes), num_envs):
-        chunk = episodes[start:start + num_envs]
-        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}), episodes=chunk)
-        env.reset(seed=0)
-        pol = ReferencePolicy(env)
-        live = torch.ones(len(chunk), dtype=torch.bool)
-        for r in range(len(chunk)):
-            if start + r in trace_rows:
-                traces[start + r] = Trace()
-        while live.any():
-            act = pol.act() * live.unsqueeze(1)
-            for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
-                if tr is not None and live[r]:
-                    tr.base.append(env.base[r].tolist())
-                    tr.grip.append(env.achieved_world()[r, :2].tolist())
-            obs, rew, term, trunc, info = env.step(act)
-            done = (term | trunc) & live
-            for r in range(len(chunk)):
-                tr = traces.get(start + r)
-                if tr is not None and live[r]:
-                    fin = info["final_obs"] if bool(done[r]) else obs
-                    tr.ik_failure.append(bool(info["ik_failure"][r]))
-                    tr.base_collision.append(bool(info["base_collision"][r]))
-                    tr.door_angle.append(float(info["door_angle"][r]))
-                    tr.local_maps.append(fin["local_map"][r, 0].numpy().copy())
-            for r in done.nonzero().flatten().tolist():
-                records[start + r] = {"episode_id": chunk[r].episode_id, "ik_failures": int(info["ik_failures"][r]),
-                                      "base_collisions": int(info["base_collisions"][r]),
-                                      "completed": bool(info["success"][r]), "length": int(info["episode_length"][r]),
-                                      "return": round(float(info["episode_return"][r]), 4)}
-                tr = traces.get(start + r)
-                if tr is not None:
-                    tr.success = bool(info["success"][r])
-                if bar is not None:
-                    bar.update(1)
-            live &= ~done
-        env.close()
-    if bar is not None:
-        bar.close()
-    return [r for r in records if r is not None], traces
+    traces = {k: Trace() for k in trace_rows if 0 <= k < len(episodes)}
+    records = play_episodes(episodes, main_task, _ReferenceOnEnv(), num_envs=num_envs, progress=progress,
+                            desc=f"reference {main_task}", traces=traces)
+    return records, traces
