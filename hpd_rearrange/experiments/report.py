@@ -235,7 +235,8 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
         axes[0][j].set_ylabel("success (last 100 episodes)")
         axes[1][j].set_ylabel("IK failures per episode")
         axes[1][j].set_xlabel("environment steps")
-        axes[0][j].legend(fontsize=8)
+        if axes[0][j].get_legend_handles_labels()[0]:
+            axes[0][j].legend(fontsize=8)
     if not drawn:
         plt.close(fig)
         return False
