@@ -28,10 +28,14 @@ def _results_root() -> Path:
 
 
 def _labels(runs) -> dict[str, str]:
+    """Row names stored with each run's evaluation (the report uses its own table labels)."""
     out = {}
     for r in runs:
         method = r.name.split("_")[0]
-        out[r.name] = TAB1_METHODS.get(method, r.name) if r.prior is None else r.name
+        if r.prior is not None or "_wo_" in r.name:
+            out[r.name] = r.name
+        else:
+            out[r.name] = TAB1_METHODS.get(method, r.name)
     return out
 
 
