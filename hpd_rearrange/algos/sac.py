@@ -121,7 +121,7 @@ class ReplayBuffer:
         in_map = torch.zeros(obs_dim, dtype=torch.bool)
         if map_slice is not None:
             in_map[map_slice] = True
-        self.vec_cols, self.map_cols = cols[~in_map], cols[in_map]
+        self.vec_cols, self.map_cols = cols[~in_map].to(self.device), cols[in_map].to(self.device)
         z = lambda *s, dtype=torch.float32: torch.zeros(capacity, *s, device=self.device, dtype=dtype)  # noqa: E731
         self.data = {"obs": z(len(self.vec_cols)), "action": z(action_dim), "reward": z(), "prior_reward": z(),
                      "next_obs": z(len(self.vec_cols)), "terminal": z()}
@@ -138,8 +138,8 @@ class ReplayBuffer:
     def _split(self, name: str, obs: torch.Tensor, rows: dict) -> None:
         obs = obs.to(self.device, torch.float32)
         if len(self.map_cols):
-            rows[name] = obs[:, self.vec_cols.to(self.device)]
-            rows[name + "_map"] = (obs[:, self.map_cols.to(self.device)].clamp(0, 1) * 255).round().to(torch.uint8)
+            rows[name] = obs[:, self.vec_cols]
+            rows[name + "_map"] = (obs[:, self.map_cols].clamp(0, 1) * 255).round().to(torch.uint8)
         else:
             rows[name] = obs
 
@@ -147,8 +147,8 @@ class ReplayBuffer:
         if quantised is None:
             return vec
         out = torch.empty(vec.shape[0], self.obs_dim, device=self.device)
-        out[:, self.vec_cols.to(self.device)] = vec
-        out[:, self.map_cols.to(self.device)] = quantised.float() / 255.0
+        out[:, self.vec_cols] = vec
+        out[:, self.map_cols] = quantised.float() / 255.0
         return out
 
     def add(self, **rows: torch.Tensor) -> None:

@@ -181,7 +181,10 @@ class Queue:
                     continue
                 if len(self._procs) >= self.parallel or self._stop is not None:
                     continue
-                if run.prior and run.prior not in done and not trained(self.paths, _named(self.runs, run.prior)):
+                # A prior in the plan is in `done` once trained (and scored); it is listed before its
+                # dependants, so this pass has already moved it along if it could be.
+                if run.prior and run.prior not in done:
+                    _named(self.runs, run.prior)  # a prior outside the plan is an error, not a wait
                     continue
                 pending.remove(run)
                 if trained(self.paths, run):

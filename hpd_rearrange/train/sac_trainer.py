@@ -105,7 +105,6 @@ class SACTrainer:
         except ValueError as e:
             raise ValueError(f"algo=sac reads state vectors and at most one [0, 1] map (env.obs_mode=state for "
                              f"the rearrangement tasks): {e}") from None
-        self.obs_keys = sorted(space.spaces)
         obs_dim = self.layout.dim
         self.action_dim = int(self.env.single_action_space.shape[0])
         torch.manual_seed(cfg.seed)
