@@ -57,7 +57,12 @@ def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
         assert rec["episodes"] == 1 and rec["runs"][0]["step"] == 48
         assert json.loads(paths.curve(r).read_text())["step"][-1] == 48
     spd = json.loads((paths.run_dir(runs[0]) / "summary.json").read_text())
-    assert spd["steps"] == 48
+    assert spd["steps"] == 48 and spd["total_steps"] == 48
+    # `trained` reads the summary: a run whose summary is short of its budget is not trained
+    short = paths.run_dir(runs[0]) / "summary.json"
+    short.write_text(json.dumps({**spd, "steps": 40}))
+    assert not trained(paths, runs[0])
+    short.write_text(json.dumps(spd))
     stamp = {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}
     assert Queue(runs, paths, {}, eval_num=1, log=open(os.devnull, "w")).run() == 0
     assert stamp == {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}  # nothing redone

@@ -104,3 +104,35 @@ def test_progress_follows_the_desired_pose_through_an_in_place_turn():
         assert not bool(term[0] | trunc[0]) and not bool(info["ik_failure"][0])
     assert int(info["goal_index"][0]) >= 1  # past the pick
     assert worst < 1e-3, worst
+
+
+def test_replan_starts_at_the_given_pose_and_step():
+    ep = load_eval_set("task1").episodes[12]
+    p0 = plan_base(ep)
+    k = 60
+    start = tuple(float(v) for v in p0["base"][k] + np.array([0.03, -0.02, 0.1]))
+    p = plan_base(ep, progress=p0["progress"], start=start, from_step=k)
+    assert p["replan"] and p["keys"][0] == k + 6
+    assert np.allclose(p["base"][:k + 1], np.array(start)[None], atol=1e-6)
+    assert p["bad_states"] == 0
+    # the first keyframe is reachable from the replanning pose within the base speeds
+    lin = np.linalg.norm(p["key_base"][0, :2] - np.array(start[:2]))
+    assert lin <= MAX_LIN * 6 + 1e-4, lin
+
+
+def test_reference_replans_when_its_base_falls_off_the_plan():
+    # task2 #57: the base fell behind its plan near a box and the arm failed 20 times (892 steps);
+    # planning again from the actual pose completes it with no failure.
+    from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
+    from hpd_rearrange.mapmm.reference import ReferencePolicy
+
+    ep = load_eval_set("task2").episodes[57]
+    env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"main": 1}), episodes=[ep])
+    env.reset(seed=0)
+    pol = ReferencePolicy(env)
+    for _ in range(3000):
+        _, _, term, trunc, info = env.step(pol.act())
+        if bool(term[0] | trunc[0]):
+            break
+    assert pol.replans >= 1
+    assert bool(info["success"][0]) and int(info["ik_failures"][0]) == 0, (int(info["ik_failures"][0]), int(info["base_collisions"][0]))

@@ -59,6 +59,8 @@ def trained(paths: Paths, run: RunSpec) -> bool:
         return False
     if s.get("interrupted"):
         return False
+    if "total_steps" in s:  # written by the SAC trainer; spares loading a ~200 MB checkpoint
+        return int(s["steps"]) >= int(s["total_steps"])
     from ..train.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(paths.checkpoint(run))

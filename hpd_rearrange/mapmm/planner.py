@@ -232,8 +232,15 @@ def _transition(p0, p1, steps, c0=None, s0=None):
             + 1000.0 * (over > 0.5))
 
 
-def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | None = None) -> dict:
+def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | None = None,
+              start: tuple[float, float, float] | None = None, from_step: int = 0) -> dict:
     """The planned base pose for every step of the gripper path (see the module docstring).
+
+    `start`, `from_step`: replan from this base pose while the desired gripper pose is at step
+    `from_step` of the path (the reference does so when its base has fallen off the plan); the
+    first keyframe is then `KEY_STEPS` ahead, the plan begins at `start` at `from_step`, and
+    steps before `from_step` keep the start pose.
+    The default is the episode's start pose at step 0, with the head start before keyframe 0.
 
     Returns {"poses": D (T+1, 7), "base": (T+1, 3), "cost": total, "bad_states": keyframes in an
     unreachable or uncleared state (0 for a clean plan), "loose_states": keyframes in a reachable
@@ -242,7 +249,11 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     prog = progress or gripper_progress(ep, cfg)
     D, angle = prog["poses"], prog["door_angle"]
     T = len(D) - 1
-    keys = np.unique(np.concatenate([np.arange(0, T, KEY_STEPS), [T]]))
+    if not 0 <= from_step <= T:
+        raise ValueError(f"plan_base: from_step {from_step} outside the gripper path's 0..{T}")
+    replan = start is not None
+    first = min(from_step + KEY_STEPS, T) if replan else 0
+    keys = np.unique(np.concatenate([np.arange(first, T, KEY_STEPS), [T]]))
     g = D[keys]
     P = _state_poses(g).astype(np.float32)  # (K, S, 3)
     K, S = P.shape[:2]
@@ -260,9 +271,11 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     state_cost = (st["comfort"][None] + 3.0 * np.maximum(0.5 - cl, 0.0) + 300.0 * (~reach)
                   + (STRICT_COST if ep.door is not None else 0.0) * (reach & ~strict)
                   + 3000.0 * (cl < need) + 3000.0 * np.maximum(need - cl, 0.0) / 0.05)
-    # Keyframe 0: from the start pose during the head start.
-    start = np.array(ep.robot_start, dtype=np.float64)
-    acc = _transition(start[None], P[0], max(cfg.head_start_steps, 1)) + state_cost[0]
+    # The first keyframe: from the start pose during the head start (or from the replanning pose
+    # over the steps to the first keyframe).
+    start = np.array(ep.robot_start if not replan else start, dtype=np.float64)
+    lead = (keys[0] - from_step) if replan else cfg.head_start_steps
+    acc = _transition(start[None], P[0], max(lead, 1)) + state_cost[0]
     back = np.zeros((K, S), dtype=np.int64)
     valid = st["pred"] >= 0
     predc = np.where(valid, st["pred"], 0)
@@ -283,19 +296,26 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     kb = P[np.arange(K), idx]  # (K, 3)
     pen = float(((~reach[np.arange(K), idx]) | (cl[np.arange(K), idx] < need)).sum())
     loose = int((reach & ~strict)[np.arange(K), idx].sum())
-    # Per step: linear in position, shortest-arc in yaw between keyframes.
+    # Per step: linear in position, shortest-arc in yaw between keyframes; a replan starts with
+    # the replanning pose at from_step.
+    if replan:
+        keys_i, kb_i = np.concatenate([[from_step], keys]), np.concatenate([start[None], kb])
+    else:
+        keys_i, kb_i = keys, kb
     base = np.zeros((T + 1, 3))
     t = np.arange(T + 1)
-    seg = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, K - 2) if K > 1 else np.zeros(T + 1, dtype=np.int64)
-    if K > 1:
-        t0, t1 = keys[seg], keys[seg + 1]
-        f = ((t - t0) / np.maximum(t1 - t0, 1))[:, None]
-        a, b = kb[seg], kb[seg + 1]
+    n = len(keys_i)
+    seg = np.clip(np.searchsorted(keys_i, t, side="right") - 1, 0, n - 2) if n > 1 else np.zeros(T + 1, dtype=np.int64)
+    if n > 1:
+        t0, t1 = keys_i[seg], keys_i[seg + 1]
+        f = np.clip((t - t0) / np.maximum(t1 - t0, 1), 0.0, 1.0)[:, None]
+        a, b = kb_i[seg], kb_i[seg + 1]
         base[:, :2] = a[:, :2] + f * (b[:, :2] - a[:, :2])
         base[:, 2] = _wrap(a[:, 2] + f[:, 0] * _wrap(b[:, 2] - a[:, 2]))
     else:
-        base[:] = kb[0]
-    return {"poses": D, "goals": prog["goals"], "base": base, "keys": keys, "key_base": kb,
+        base[:] = kb_i[0]
+    return {"poses": D, "goals": prog["goals"], "base": base, "keys": keys, "key_base": kb, "from_step": from_step,
+            "replan": replan, "progress": prog,
             "cost": float(acc[last]), "bad_states": pen, "loose_states": loose,
             "relative": np.stack(np.unravel_index(st["full"][idx], st["shape"]), 1)}
 

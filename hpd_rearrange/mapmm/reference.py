@@ -28,6 +28,7 @@ from .env import MapMMVecEnv
 from .geometry import quat_to_matrix
 from .motion import MotionGenerator
 from .occupancy import BASE_RADIUS, GRID_RES, rasterize_leaf, static_grid
+from .planner import KEY_STEPS, plan_base
 from .spec import MapEpisode
 
 REACH = 0.7
@@ -279,17 +280,25 @@ class ReferencePolicy:
 
     KX, KY, KTH = 4.0, 60.0, 5.0
     ROT_WEIGHT = 0.2  # m per rad in the progress match
+    # Replanning: when the base is this far (m) from the plan's pose after the head start, plan
+    # again from where it is (a plan the tracker cannot follow, e.g. a sideways offset a diff
+    # drive cannot remove, otherwise leaves an error that runs the base into a box); at most once
+    # per REPLAN_EVERY steps.
+    REPLAN_ERROR = 0.1
+    REPLAN_EVERY = 30
 
-    def __init__(self, env: MapMMVecEnv):
+    def __init__(self, env: MapMMVecEnv, replan: bool = True):
         self.env = env
+        self.replan = replan
         self._plans: dict[str, dict] = {}
         n = env.num_envs
         self._k = [0] * n
         self._ep_ids: list = [None] * n
+        self._row_plan: list = [None] * n  # a row's own plan after a replan
+        self._last_replan = [-10**9] * n
+        self.replans = 0
 
     def plan(self, ep: MapEpisode) -> dict:
-        from .planner import plan_base
-
         p = self._plans.get(ep.episode_id)
         if p is None:
             if len(self._plans) > 256:
@@ -310,7 +319,9 @@ class ReferencePolicy:
             if self._ep_ids[r] != ep.episode_id or t == 0:
                 self._ep_ids[r] = ep.episode_id
                 self._k[r] = 0
-            p = self.plan(ep)
+                self._row_plan[r] = None
+                self._last_replan[r] = -10**9
+            p = self._row_plan[r] or self.plan(ep)
             D, B = p["poses"], p["base"]
             T = len(D) - 1
             k0 = self._k[r]
@@ -320,6 +331,13 @@ class ReferencePolicy:
             rot = 2.0 * np.arccos(np.abs(win[:, 3:7] @ desired[r, 3:7]).clip(max=1.0))  # rad
             k = k0 + int(np.argmin(np.linalg.norm(win[:, :3] - desired[r, :3], axis=1) + self.ROT_WEIGHT * rot))
             self._k[r] = k
+            if (self.replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
+                    and t - self._last_replan[r] >= self.REPLAN_EVERY
+                    and math.hypot(*(B[k, :2] - base[r, :2])) > self.REPLAN_ERROR):
+                p = self._row_plan[r] = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k)
+                B = p["base"]
+                self._last_replan[r] = t
+                self.replans += 1
             if t < cfg.head_start_steps:
                 h = max(cfg.head_start_steps, 1)
                 s0 = np.array(ep.robot_start, dtype=np.float64)

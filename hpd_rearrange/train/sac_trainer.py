@@ -195,7 +195,7 @@ class SACTrainer:
     # ------------------------------------------------------------------ the loop
     def _summary(self, session_steps: int, elapsed: float, interrupted: str | None, **extra) -> dict:
         cfg = self.cfg
-        return {"steps": self.step, "updates": self.update, "steps_per_s": session_steps / max(1e-9, elapsed),
+        return {"steps": self.step, "total_steps": cfg.total_steps, "updates": self.update, "steps_per_s": session_steps / max(1e-9, elapsed),
                 "success": self.logger.recent_success(), "checkpoint": str(checkpoint_dir(cfg) / "last.pt"),
                 "run_dir": cfg.log.run_dir, "rank": 0, "interrupted": interrupted, **extra}
 
