@@ -41,6 +41,7 @@ PAPER_TAB4 = {
     "all sub-skills": (8.78, 1.27, 57, 42),
 }
 SEEDS_PER_CELL = 3
+IK_WINDOW = 50  # log points the IK-failure curves are averaged over
 
 
 def task_label(t: str) -> str:
@@ -221,6 +222,8 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
             n = min(len(c["step"]) for c in cs)
             steps = np.asarray(cs[0]["step"][:n], dtype=float)
             succ = np.asarray([[np.nan if v is None else v for v in c["success"].get("main", [])[:n]] for c in cs])
+            seen = ~np.isnan(succ).all(0)  # before the first finished main episode there is no rate
+            steps, succ = steps[seen], succ[:, seen]
             mu, sd = np.nanmean(succ, 0), np.nanstd(succ, 0)
             axes[0][j].plot(steps, mu, label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")
             axes[0][j].fill_between(steps, mu - sd, mu + sd, alpha=0.2)
@@ -228,12 +231,15 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
             ik = [a for a in ik if a.size]
             if ik:
                 k = min(len(a) for a in ik)
-                vals = np.stack([a[:k, 1] for a in ik])
-                axes[1][j].plot(ik[0][:k, 0], vals.mean(0), label=label)
+                # each point is the mean over the few episodes finished in one log interval:
+                # smooth over IK_WINDOW points (~32k steps with the shipped configs)
+                w = min(IK_WINDOW, k)
+                vals = np.stack([np.convolve(a[:k, 1], np.ones(w) / w, mode="valid") for a in ik])
+                axes[1][j].plot(ik[0][w - 1:k, 0], vals.mean(0), label=label)
         axes[0][j].set_title(f"{task_label(task)}: main-task success while training")
         axes[0][j].set_ylim(-0.02, 1.02)
         axes[0][j].set_ylabel("success (last 100 episodes)")
-        axes[1][j].set_ylabel("IK failures per episode")
+        axes[1][j].set_ylabel(f"IK failures per episode (mean of {IK_WINDOW} log points)")
         axes[1][j].set_xlabel("environment steps")
         if axes[0][j].get_legend_handles_labels()[0]:
             axes[0][j].legend(fontsize=8)
