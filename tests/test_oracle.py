@@ -82,3 +82,38 @@ def test_certify_rejects_a_non_positive_limit_before_any_work(limit, tmp_path, c
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "--limit" in err[0] and repr(limit) in err[0]
     assert not out.exists()  # no 0-episode certification written
+
+
+def test_certify_an_episode_file_is_named_after_it_and_resumes(tmp_path):
+    # Fresh episodes (`episodes generate --seed …`) are certified from their file. A finished
+    # partial log resumes without running anything; lines of another file's episodes are not reused.
+    import dataclasses
+
+    from hpd_rearrange.episodes.schema import save_dataset
+    from hpd_rearrange.episodes.store import load_split
+    from hpd_rearrange.oracle.certify import certify
+
+    ds = load_split("easy")
+    sub = dataclasses.replace(ds, episodes=ds.episodes[:2])
+    path = tmp_path / "fresh_easy_s7.json.gz"
+    save_dataset(sub, path)
+    out = tmp_path / "cert"
+    out.mkdir()
+    recs = [{"index": k, "episode_id": ep.episode_id, "solved": k == 0, "steps": 400 + k,
+             "failure": None if k == 0 else "timeout"} for k, ep in enumerate(sub.episodes)]
+    stale = {**recs[1], "episode_id": "another_file_00001", "solved": True}
+    (out / ".fresh_easy_s7.partial.jsonl").write_text("\n".join(json.dumps(r) for r in (stale, *recs)) + "\n")
+    summary = certify(str(path), out, workers=1)
+    assert summary["split"] == "fresh_easy_s7" and summary["source"] == str(path)
+    assert summary["episodes"] == 2 and summary["solved"] == 1 and summary["failures"] == {"timeout": 1}
+    saved = json.loads((out / "fresh_easy_s7.json").read_text())
+    assert [r["episode_id"] for r in saved["episodes"]] == [ep.episode_id for ep in sub.episodes]
+    assert not (out / ".fresh_easy_s7.partial.jsonl").exists()
+
+
+def test_certify_names_a_missing_episode_file(tmp_path, capsys):
+    from hpd_rearrange.oracle.__main__ import main
+
+    assert main(["certify", "--episodes", str(tmp_path / "none.json.gz"), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "none.json.gz" in err[0]

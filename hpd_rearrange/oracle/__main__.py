@@ -1,7 +1,8 @@
 """`python -m hpd_rearrange.oracle {certify,demos,stats}`
 
-  certify --split {easy,hard,train} [--workers K] [--limit N] [--out DIR]
-      Run the expert on every episode of a split (eval/certification/<split>.json).
+  certify {--split {easy,hard,train} | --episodes FILE} [--workers K] [--limit N] [--out DIR]
+      Run the expert on every episode of a split (eval/certification/<split>.json) or of an
+      episode file (<out>/<file name without .json.gz>.json), e.g. freshly generated episodes.
   demos --split train --task {main,navigate,pick,place,open} --num N --obs-mode {state,depth} --out DIR
         [--workers K] [--seed S] [--chunk C] [--waypoint-obs]
       Successful expert rollouts in ManiSkill's trajectory format (see oracle/demos.py);
@@ -28,7 +29,11 @@ def main(argv=None) -> int:
     parser = CliParser(prog="python -m hpd_rearrange.oracle", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("certify", help="run the oracle on every episode of an evaluation split")
-    c.add_argument("--split", choices=("easy", "hard", "train"), required=True)
+    which = c.add_mutually_exclusive_group(required=True)
+    which.add_argument("--split", choices=("easy", "hard", "train"))
+    which.add_argument("--episodes", metavar="FILE",
+                       help="an episode file (e.g. fresh episodes from `episodes generate --seed …`); "
+                            "results are named after it")
     c.add_argument("--workers", type=positive_int, default=2)
     c.add_argument("--limit", type=positive_int, default=None, help="only the first N episodes (a reduced run)")
     c.add_argument("--out", type=output_dir, default=DEFAULT_OUT)
@@ -58,7 +63,7 @@ def main(argv=None) -> int:
 
             summary = summarize(Path(args.dir))
         else:
-            summary = certify(args.split, args.out, args.workers, args.limit)
+            summary = certify(args.split or args.episodes, args.out, args.workers, args.limit)
     except (SpecError, ValueError) as e:
         return cli_error(e)
     print(json.dumps(summary, indent=1))

@@ -1,6 +1,8 @@
-"""Certification: run the oracle expert on every episode of an evaluation split.
+"""Certification: run the oracle expert on every episode of an evaluation split (or of any
+episode file, e.g. freshly generated episodes the expert was never tuned on).
 
     python -m hpd_rearrange.oracle certify --split easy [--workers 2] [--out eval/certification]
+    python -m hpd_rearrange.oracle certify --episodes fresh/easy_s7.json.gz --out eval/certification/fresh
 
 Writes `<out>/<split>.json`: per episode whether the oracle solved it within the 1500-step budget
 (magic grasp), the steps it used, and, if not, why (the expert's failure class, or "timeout").
@@ -57,32 +59,40 @@ def _worker(args):
 
 
 def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: int | None = None) -> dict:
-    from ..episodes.store import load_episodes, split_path
+    """`split`: a split name (train / easy / hard) or the path of an episode file; the results are
+    named after the split, or after the file (its name without .json.gz)."""
+    from ..envs.episode_source import EPISODE_SPLITS, resolve_episodes
+    from ..episodes.store import load_episodes
 
     if limit is not None and limit < 1:
         raise ValueError(f"limit must be a positive number of episodes (or None for all), got {limit!r}")
-    path = split_path(split)
-    n = len(load_episodes(path).episodes)
+    path = resolve_episodes(split)
+    if not path.is_file():
+        raise ValueError(f"episodes: no episode file at {path}")
+    name = split if split in EPISODE_SPLITS else path.name.removesuffix(".gz").removesuffix(".json")
+    ids = [ep.episode_id for ep in load_episodes(path).episodes]
+    n = len(ids)
     indices = list(range(n if limit is None else min(limit, n)))
     out_dir.mkdir(parents=True, exist_ok=True)
-    partial = out_dir / f".{split}.partial.jsonl"
+    partial = out_dir / f".{name}.partial.jsonl"
     done = {}
     if partial.exists():
         for line in partial.read_text().splitlines():
             try:
                 r = json.loads(line)
-                done[r["index"]] = r
+                if 0 <= r["index"] < n and r["episode_id"] == ids[r["index"]]:  # not from another file of that name
+                    done[r["index"]] = r
             except (json.JSONDecodeError, KeyError):
                 continue  # a line cut by an interruption
     todo = [k for k in indices if k not in done]
     t0 = time.time()
-    with partial.open("a") as log, tqdm(total=len(indices), initial=len(indices) - len(todo), desc=f"certify {split}") as bar:
+    with partial.open("a") as log, tqdm(total=len(indices), initial=len(indices) - len(todo), desc=f"certify {name}") as bar:
         if todo:
             ctx = mp.get_context("spawn")
             queue = ctx.Manager().Queue()
             chunks = [todo[w::max(1, workers)] for w in range(max(1, workers))]
             with ctx.Pool(len(chunks)) as pool:
-                job = pool.map_async(_worker, [(split, c, queue) for c in chunks if c])
+                job = pool.map_async(_worker, [(str(path), c, queue) for c in chunks if c])
                 for _ in range(len(todo)):
                     r = queue.get()
                     done[r["index"]] = r
@@ -94,7 +104,7 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
     results = [done[k] for k in indices]
     solved = [r for r in results if r["solved"]]
     summary = {
-        "split": split, "episodes": len(results), "solved": len(solved),
+        "split": name, "source": str(path), "episodes": len(results), "solved": len(solved),
         "rate": round(len(solved) / max(len(results), 1), 4),
         "mean_steps_solved": round(sum(r["steps"] for r in solved) / max(len(solved), 1), 1),
         "failures": dict(Counter(r["failure"] for r in results if not r["solved"]).most_common()),
@@ -102,7 +112,7 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
         "grasp_mode": "magic", "budget": 1500, "complete": limit is None or limit >= n,
         "wall_seconds_this_run": round(time.time() - t0, 1),
     }
-    atomic_write_text(out_dir / f"{split}.json", json.dumps({"summary": summary, "episodes": results}, indent=1) + "\n")
+    atomic_write_text(out_dir / f"{name}.json", json.dumps({"summary": summary, "episodes": results}, indent=1) + "\n")
     if summary["complete"]:
         partial.unlink(missing_ok=True)
     return summary
