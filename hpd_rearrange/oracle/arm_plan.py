@@ -30,6 +30,8 @@ JOINT_LINKS = ("shoulder_pan_link", "shoulder_lift_link", "upperarm_roll_link", 
 JOINT_AXES = torch.tensor([[0, 0, 1], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]], dtype=torch.float32)
 AVOID_MARGIN = 0.02  # pushed this far beyond the inflated box surface
 AVOID_WEIGHT = 0.7  # weight of a collision-avoidance row against the position rows
+WRIST_WEIGHT = 0.8  # weight of the wrist-position rows (a level gripper) against the gripper rows
+WRIST_TO_GRIPPER = 0.305  # m, wrist-flex joint → gripper reference point (Fetch's URDF: 0.1385 + 0.16645)
 ARM_RADIUS = 0.05
 POINT_SPACING = 0.03
 
@@ -97,6 +99,10 @@ class ArmPlanner:
         end = fk["gripper_link"].get_matrix()[0, :3, 3]
         return origins, axes, torch.cat(pts), torch.tensor(owner), end
 
+    def wrist_position(self, q: torch.Tensor) -> torch.Tensor:
+        """The wrist-flex joint's position, base frame, for one configuration (1, 7)."""
+        return self._frames(q)[0][5]
+
     @staticmethod
     def _push_out(points_world: np.ndarray, boxes: np.ndarray, radius: float):
         """For points inside inflated boxes: (point index, unit exit direction (world), depth)."""
@@ -115,15 +121,21 @@ class ArmPlanner:
 
     def solve(self, target: torch.Tensor, q: torch.Tensor, q_nominal: torch.Tensor | None = None,
               iters: int = 40, tol: float = 0.004, null_gain: float = 0.2, null_iters: int = 6,
-              base_pose=None, boxes: np.ndarray | None = None):
+              base_pose=None, boxes: np.ndarray | None = None, wrist: torch.Tensor | None = None):
         """Position IK from `q` (1, 7) to `target` (3,), base frame, pulled toward `q_nominal`.
 
         With `boxes` (world AABBs) and `base_pose` (x, y, yaw), arm points inside a box (inflated by
         the arm radius) become extra least-squares rows that push them out along the nearest face
         normal — collision avoidance inside the IK, which a posture bias alone did not give when
-        reaching under a shelf board."""
-        if boxes is not None and len(boxes):
-            return self._solve_avoiding(target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes)
+        reaching under a shelf board.
+
+        With `wrist` (base frame), the wrist-flex joint is also pulled to that point: a wrist placed
+        WRIST_TO_GRIPPER straight behind the gripper holds the gripper level, the pose that slides
+        into the gap between two shelf boards."""
+        if (boxes is not None and len(boxes)) or wrist is not None:
+            boxes = np.zeros((0, 6), np.float32) if boxes is None else boxes
+            return self._solve_avoiding(target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes,
+                                        wrist)
         ik = self.ik
         q = q.clone().float()
         lam2 = ik.damping ** 2
@@ -144,7 +156,7 @@ class ArmPlanner:
         res = float(torch.linalg.norm(target - ik.forward(q)[0]))
         return q, res
 
-    def _solve_avoiding(self, target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes):
+    def _solve_avoiding(self, target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes, wrist=None):
         ik = self.ik
         q = q.clone().float()
         x, y, yaw = base_pose
@@ -157,9 +169,15 @@ class ArmPlanner:
             jac = torch.linalg.cross(axes, (end - origins)).T  # (3, 7) geometric Jacobian of the gripper
             world = (rot @ pts.numpy().T).T + np.array([x, y, 0.0])
             hits = self._push_out(world, boxes, ARM_RADIUS)
-            if float(err.norm()) < tol and not hits:
+            wrist_err = None if wrist is None else wrist - origins[5]  # JOINT_LINKS[5]: the wrist-flex link
+            if float(err.norm()) < tol and not hits and (wrist_err is None or float(wrist_err.norm()) < 2 * tol):
                 break
             rows, rhs = [jac], [err]
+            if wrist_err is not None:  # joints 0..4 move the wrist-flex origin
+                jw = torch.zeros(3, 7)
+                jw[:, :5] = torch.linalg.cross(axes[:5], origins[5] - origins[:5]).T
+                rows.append(WRIST_WEIGHT * jw)
+                rhs.append(WRIST_WEIGHT * wrist_err)
             for i, direction, depth in hits:
                 d_base = torch.tensor(rot.T @ direction, dtype=torch.float32)
                 m = int(owner[i])
@@ -197,14 +215,17 @@ class ArmPlanner:
 
     # -- paths ----------------------------------------------------------------------------------
     def line(self, q0: torch.Tensor, p_to: torch.Tensor, q_nominal, step: float = 0.04, base_pose=None,
-             boxes=None):
+             boxes=None, wrist_offset: torch.Tensor | None = None):
         """IK waypoints along the straight gripper segment from FK(q0) to p_to, and the residual (m)
-        of the last one (beyond the arm's reach the path ends as close as the arm gets)."""
+        of the last one (beyond the arm's reach the path ends as close as the arm gets).
+        `wrist_offset` (base frame): keep the wrist-flex joint at gripper + offset all along."""
         p_from = self.ik.forward(q0)[0]
         n = max(1, int(math.ceil(float(torch.linalg.norm(p_to - p_from)) / step)))
         qs, q, res = [], q0, 0.0
         for k in range(1, n + 1):
-            q, res = self.solve(p_from + (p_to - p_from) * (k / n), q, q_nominal, base_pose=base_pose, boxes=boxes)
+            p = p_from + (p_to - p_from) * (k / n)
+            wrist = None if wrist_offset is None else p + wrist_offset
+            q, res = self.solve(p, q, q_nominal, base_pose=base_pose, boxes=boxes, wrist=wrist)
             qs.append(q)
         return qs, res
 
@@ -227,6 +248,18 @@ class ArmPlanner:
                 if best_key is None or key < best_key:
                     best, best_key = qs, key
         return best, best_key[1], best_key[2]
+
+    def level_path(self, q0, pre, target, base_pose, boxes, q_nominal):
+        """A gripper held level, entering horizontally from `pre` to `target` (base frame, same
+        height): ready → pre, then straight in, the wrist kept straight behind the gripper the
+        whole way. Returns (entry waypoints, inner waypoints, collisions, residual)."""
+        d = target - pre
+        d[2] = 0.0
+        back = -WRIST_TO_GRIPPER * d / max(float(torch.linalg.norm(d)), 1e-6)
+        entry, _ = self.line(q0, pre, q_nominal, base_pose=base_pose, boxes=boxes, wrist_offset=back)
+        inner, res = self.line(entry[-1], target, q_nominal, base_pose=base_pose, boxes=boxes, wrist_offset=back)
+        hits = sum(self.collisions(q, base_pose, boxes) for q in entry + inner)
+        return entry, inner, hits, res
 
 
 __all__ = ["ArmPlanner", "scene_boxes", "ARM_JOINTS"]
