@@ -31,6 +31,9 @@ JOINT_AXES = torch.tensor([[0, 0, 1], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]
 AVOID_MARGIN = 0.02  # pushed this far beyond the inflated box surface
 AVOID_WEIGHT = 0.7  # weight of a collision-avoidance row against the position rows
 WRIST_WEIGHT = 0.8  # weight of the wrist-position rows (a level gripper) against the gripper rows
+# A level gripper low in front (shoulder lifted down, elbow and wrist bent back up): the IK seed and
+# posture of level reaches (the roll joints stay at 0 in this chain).
+LEVEL_SEED = torch.tensor([[0.0, 0.8, 0.0, 1.0, 0.0, -1.6, 0.0]])
 WRIST_TO_GRIPPER = 0.305  # m, wrist-flex joint → gripper reference point (Fetch's URDF: 0.1385 + 0.16645)
 ARM_RADIUS = 0.05
 POINT_SPACING = 0.03
@@ -249,17 +252,21 @@ class ArmPlanner:
                     best, best_key = qs, key
         return best, best_key[1], best_key[2]
 
-    def level_path(self, q0, pre, target, base_pose, boxes, q_nominal):
+    def level_path(self, q0, pre, target, base_pose, boxes):
         """A gripper held level, entering horizontally from `pre` to `target` (base frame, same
-        height): ready → pre, then straight in, the wrist kept straight behind the gripper the
-        whole way. Returns (entry waypoints, inner waypoints, collisions, residual)."""
+        height), the wrist straight behind it: a joint-space move from `q0` to the level pose at
+        `pre` (solved from LEVEL_SEED: a Cartesian line from the ready pose swings the arm through
+        odd postures on the way), then straight in. Returns (entry waypoints, inner waypoints,
+        collisions, residual)."""
         d = target - pre
         d[2] = 0.0
         back = -WRIST_TO_GRIPPER * d / max(float(torch.linalg.norm(d)), 1e-6)
-        entry, _ = self.line(q0, pre, q_nominal, base_pose=base_pose, boxes=boxes, wrist_offset=back)
-        inner, res = self.line(entry[-1], target, q_nominal, base_pose=base_pose, boxes=boxes, wrist_offset=back)
+        q_pre, res_pre = self.solve(pre, LEVEL_SEED, LEVEL_SEED, iters=80, base_pose=base_pose, boxes=boxes,
+                                    wrist=pre + back)
+        entry = [q0 + (q_pre - q0) * (k / 10) for k in range(1, 11)]
+        inner, res = self.line(q_pre, target, LEVEL_SEED, base_pose=base_pose, boxes=boxes, wrist_offset=back)
         hits = sum(self.collisions(q, base_pose, boxes) for q in entry + inner)
-        return entry, inner, hits, res
+        return entry, inner, hits, max(res, res_pre)
 
 
 __all__ = ["ArmPlanner", "scene_boxes", "ARM_JOINTS"]

@@ -30,7 +30,7 @@ from ..scenes.builder import link_open_aabb
 from ..scenes.occupancy import OccupancyGrid
 from ..scenes.spec import local_rect_aabb
 from .arm_ik import ArmIK, joint_step_action
-from .arm_plan import WRIST_TO_GRIPPER, ArmPlanner, scene_boxes
+from .arm_plan import LEVEL_SEED, WRIST_TO_GRIPPER, ArmPlanner, scene_boxes
 
 READY = torch.tensor([0.30, 0.0, 1.10])  # gripper, base frame: high in front, clear of furniture tops
 STAND_DIST = (0.55, 0.8)  # preferred base-centre → target distances when manipulating
@@ -58,15 +58,6 @@ LEVEL_LIFT = 0.04  # a level pick lifts the object this much before sliding it o
 def _stand_distance(height: float) -> float:
     """Preferred base → target distance: closer for low and high targets, which the arm reaches less far."""
     return 0.5 if height < 0.6 or height > 1.15 else 0.62
-
-
-def quat_rotate_inverse(q_wxyz: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """`v` (world) in the frame of the rotation `q_wxyz`: R(q)ᵀ v."""
-    w, x, y, z = (float(c) for c in q_wxyz)
-    rot = torch.tensor([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return rot.T @ v.float()
 
 
 def _action(arm=None, forward=0.0, turn=0.0, grasp=0.0) -> np.ndarray:
@@ -302,9 +293,10 @@ class OracleExpert:
             yield _action(arm=joint_step_action(q, q_goal)[0].numpy(), grasp=grasp)
         return False
 
-    def _arm_follow(self, waypoints, grasp: float):
+    def _arm_follow(self, waypoints, grasp: float, tol: float = 0.05, max_steps: int = 8):
+        """Through the waypoints; a tighter `tol` follows the path itself rather than cutting corners."""
         for q in waypoints[:-1]:
-            yield from self._arm_to_q(q, grasp, tol=0.05, max_steps=8)
+            yield from self._arm_to_q(q, grasp, tol=tol, max_steps=max_steps)
         if waypoints:
             yield from self._arm_to_q(waypoints[-1], grasp, tol=0.01, max_steps=40)
 
@@ -330,25 +322,28 @@ class OracleExpert:
     def _boxes(self):
         return scene_boxes(self.priv.scene, self.priv.receptacle_qpos())
 
-    def _reach(self, point_world, grasp: float, approach: float = 0.12, level: bool = False):
+    def _reach(self, point_world, grasp: float, approach: float = 0.12, level: bool = False, standoff: float = 0.0):
         """Ready pose → a collision-checked approach (from the front, higher, or from above) → the point.
 
-        `level`: first try a level gripper entering horizontally (under a shelf board)."""
+        `point_world` may be a callable (asked after the arm unfolded). `level`: first try a level
+        gripper entering horizontally (under a shelf board), stopping `standoff` short of the point."""
         yield from self._unfold(grasp)
+        where = point_world if callable(point_world) else (lambda: point_world)
         if level:  # unfolding can turn the base a little; a level entry must point at the target
-            p = torch.as_tensor(point_world)
+            p = where()
             yield from self._turn_to(math.atan2(float(p[1]) - self._base()[1], float(p[0]) - self._base()[0]))
-        target = self._to_base(point_world)
+        target = self._to_base(where())
         horiz = target.clone()
         horiz[2] = 0.0
         d = horiz / max(float(torch.linalg.norm(horiz)), 1e-6)
         self._level_entry = None
         if level:
+            target = target - standoff * d
             entry, inner, hits, res = self.planner.level_path(self._arm_q(), target - LEVEL_ENTRY * d, target,
-                                                              self._base(), self._boxes(), self.ready_q)
+                                                              self._base(), self._boxes())
             if hits == 0 and res < 0.03:
                 self._last_path, self._level_entry = entry + inner, entry
-                yield from self._arm_follow(entry + inner, grasp)
+                yield from self._arm_follow(entry + inner, grasp, tol=0.02, max_steps=20)
                 return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
         lift = torch.tensor([0.0, 0.0, 1.0])
         options = [[target - approach * d + 0.06 * lift, target],
@@ -360,7 +355,8 @@ class OracleExpert:
         yield from self._arm_follow(path, grasp)
         return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
 
-    def _reach_closer(self, point_world, grasp: float, tol: float, measure=None, tries: int = 3, level=False):
+    def _reach_closer(self, point_world, grasp: float, tol: float, measure=None, tries: int = 3, level=False,
+                      standoff: float = 0.0):
         """Reach; if still farther than `tol` (gripper, or `measure()`), back out, step the base closer, retry.
 
         `point_world` may be a callable giving the current target: a ball in a drawer that has
@@ -368,7 +364,7 @@ class OracleExpert:
         aim where it is now."""
         where = point_world if callable(point_world) else (lambda: point_world)
         for attempt in range(tries):
-            yield from self._reach(where(), grasp, level=level)
+            yield from self._reach(where, grasp, level=level, standoff=standoff)
             err = measure() if measure else float(torch.linalg.norm(self.u.agent.tcp.pose.p[0] - where()))
             if err <= tol or attempt == tries - 1:
                 return err <= tol
@@ -379,7 +375,8 @@ class OracleExpert:
         return False
 
     def _retract_level(self, grasp: float):
-        """After a level reach: lift a little, slide straight out level, then back along the entry."""
+        """After a level pick: lift a little, slide straight out level, back the base until the held
+        object is out from under the board (the arm cannot pull it that far), then back along the entry."""
         q = self._arm_q()
         grip = self.ik.forward(q)[0]
         back = self.planner.wrist_position(q) - grip
@@ -387,10 +384,33 @@ class OracleExpert:
         back = back / max(float(torch.linalg.norm(back)), 1e-6)
         up = grip + torch.tensor([0.0, 0.0, LEVEL_LIFT])
         scene = dict(base_pose=self._base(), boxes=self._boxes(), wrist_offset=WRIST_TO_GRIPPER * back)
-        lift, _ = self.planner.line(q, up, self.ready_q, **scene)
-        slide, _ = self.planner.line(lift[-1], up + LEVEL_ENTRY * back, self.ready_q, **scene)
-        yield from self._arm_follow(lift + slide, grasp)
-        yield from self._arm_follow(list(reversed(self._level_entry))[::2] + [self.ready_q], grasp)
+        lift, _ = self.planner.line(q, up, LEVEL_SEED, **scene)
+        slide, _ = self.planner.line(lift[-1], up + LEVEL_ENTRY * back, LEVEL_SEED, **scene)
+        yield from self._arm_follow(lift + slide, grasp, tol=0.02, max_steps=20)
+        x, y, yaw = self._base()
+        out = self._exit_distance(self.priv.target_position(), (-math.cos(yaw), -math.sin(yaw)))
+        if out > 0:
+            yield from self._drive(-(out + 0.08), speed=0.2)
+        # Raise the whole arm first, then fold to the ready pose: straight back along the entry the
+        # gripper turns to point at the body and the held object jams against the torso.
+        raised = self._arm_q().clone()
+        raised[0, 1] = self.ready_q[0, 1]
+        yield from self._arm_follow(self._joint_path(raised), grasp)
+        yield from self._arm_follow(self._joint_path(self.ready_q), grasp)
+
+    def _exit_distance(self, point_world, direction) -> float:
+        """How far `point_world` must move along `direction` (unit, x-y) to leave the footprint of
+        every box that covers it from above (0 if none does)."""
+        p = np.asarray(point_world, dtype=np.float32)
+        u = np.asarray(direction, dtype=np.float32)
+        b = self._boxes()
+        over = ((b[:, 0] <= p[0]) & (p[0] <= b[:, 3]) & (b[:, 1] <= p[1]) & (p[1] <= b[:, 4])
+                & (b[:, 2] > p[2]) & (b[:, 2] < p[2] + LEVEL_CLEARANCE))
+        dist = 0.0
+        for box in b[over]:
+            t = [((box[3 + k] if u[k] > 0 else box[k]) - p[k]) / u[k] for k in range(2) if abs(u[k]) > 1e-6]
+            dist = max(dist, min(t))
+        return dist
 
     def _retract(self, grasp: float):
         """Back along the last approach path to the ready pose."""
@@ -422,12 +442,11 @@ class OracleExpert:
             yield from self._navigate_to(obj[:2].tolist(), extra=self._open_obstacles(), normal=normal, prefer=prefer)
         if self.failure:
             return
+        # Level under a board: just above the object's centre, LEVEL_STANDOFF short of it (no push).
         level = self._under_board(obj)
-        if level:
-            aim = lambda: self._level_aim(self.priv.target_position())  # noqa: E731
-        else:
-            aim = lambda: self.priv.target_position() + torch.tensor([0.0, 0.0, 0.05])  # noqa: E731
-        yield from self._reach_closer(aim, grasp=0.0, tol=0.10, level=level)
+        above = torch.tensor([0.0, 0.0, 0.03 if level else 0.05])
+        yield from self._reach_closer(lambda: self.priv.target_position() + above, grasp=0.0, tol=0.10, level=level,
+                                      standoff=LEVEL_STANDOFF if level else 0.0)
         yield _action(grasp=1.0)
         held = self.priv.held
         if held is None or held.name != "target":
@@ -451,16 +470,6 @@ class OracleExpert:
                 & (b[:, 2] > p[2]) & (b[:, 2] < p[2] + LEVEL_CLEARANCE))
         return bool(over.any())
 
-    def _level_aim(self, point_world) -> torch.Tensor:
-        """Where a level gripper stops to grasp an object at `point_world`: LEVEL_STANDOFF short of
-        it on the line from the base, a little above its centre."""
-        p = torch.as_tensor(point_world, dtype=torch.float32).clone()
-        x, y, _ = self._base()
-        d = torch.tensor([float(p[0]) - x, float(p[1]) - y])
-        p[:2] -= LEVEL_STANDOFF * d / max(float(torch.linalg.norm(d)), 1e-6)
-        p[2] += 0.03
-        return p
-
     def _place(self, at_start: bool = False):
         goal = torch.tensor(self.priv.episode.goal.position, dtype=torch.float32)
         rid = self.priv.episode.goal.receptacle
@@ -473,33 +482,12 @@ class OracleExpert:
             return
         # Put the object's centre (not the gripper) at the goal: keep the current grasp offset.
         offset = self.u.agent.tcp.pose.p[0] - self.priv.target_position()
-        level = self._under_board(goal)
-        if level:
-            aim = self._level_place_aim(goal + torch.tensor([0.0, 0.0, 0.02]))
-        else:
-            aim = goal + offset + torch.tensor([0.0, 0.0, 0.02])
-        yield from self._reach_closer(aim, grasp=1.0, tol=PLACE_TOL, level=level,
+        yield from self._reach_closer(goal + offset + torch.tensor([0.0, 0.0, 0.02]), grasp=1.0, tol=PLACE_TOL,
                                       measure=lambda: float(torch.linalg.norm(self.priv.target_position() - goal)))
         yield _action(grasp=-1.0)
         for _ in range(10):  # let it settle before moving the arm away
             yield _action()
         yield from self._retract(grasp=0.0)
-
-    def _level_place_aim(self, goal):
-        """Gripper target (a callable, world) putting the held object's centre at `goal` with the
-        gripper level and pointing from the base to the goal: the object keeps its place in the
-        gripper's frame (taken with the gripper's roll as it is now)."""
-        tcp = self.u.agent.tcp.pose
-        local = quat_rotate_inverse(tcp.q[0], self.priv.target_position() - tcp.p[0])
-        up = torch.tensor([0.0, 0.0, 1.0])
-
-        def aim():
-            x, y, _ = self._base()
-            d = torch.tensor([float(goal[0]) - x, float(goal[1]) - y, 0.0])
-            d = d / max(float(torch.linalg.norm(d)), 1e-6)
-            level = torch.stack([d, torch.linalg.cross(up, d), up], dim=1)  # gripper axes, world
-            return goal - level @ local
-        return aim
 
     def _open_obstacles(self):
         """The opened container's moving part, as an obstacle for base planning."""
