@@ -53,9 +53,10 @@ def test_scene_boxes_cover_walls_and_open_drawers():
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("split,index", [("easy", 0), ("hard", 2)])
+@pytest.mark.parametrize("split,index", [("easy", 0), ("hard", 2), ("easy", 22)])
 def test_oracle_solves_episodes_through_actions(split, index):
-    """easy_00000 (counter → drawer-cabinet top) and hard_00002 (object inside a drawer)."""
+    """easy_00000 (counter → drawer-cabinet top), hard_00002 (object inside a drawer) and easy_00022
+    (object on a lower shelf board, under the next board: the level pick)."""
     from hpd_rearrange.envs import make_env
     from hpd_rearrange.oracle.certify import run_episode
     from hpd_rearrange.oracle.expert import OracleExpert
