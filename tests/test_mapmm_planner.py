@@ -136,3 +136,27 @@ def test_reference_replans_when_its_base_falls_off_the_plan():
             break
     assert pol.replans >= 1
     assert bool(info["success"][0]) and int(info["ik_failures"][0]) == 0, (int(info["ik_failures"][0]), int(info["base_collisions"][0]))
+
+
+def test_replanning_is_for_door_episodes_unless_asked_and_idle_rows_are_not_planned():
+    from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
+    from hpd_rearrange.mapmm.reference import ReferencePolicy
+
+    ep = load_eval_set("task1").episodes[12]
+    counts = {}
+    for replan in (None, True):
+        env = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 1}), episodes=[ep])
+        env.reset(seed=0)
+        pol = ReferencePolicy(env, replan=replan)
+        for t in range(env.cfg.head_start_steps + 3):
+            if t == env.cfg.head_start_steps:
+                env.base[0, :2] += 0.3  # knock the base 0.4 m off its plan
+            env.step(pol.act())
+        counts[replan] = pol.replans
+    assert counts == {None: 0, True: 1}, counts  # Task 1 has no door: replanning only when asked
+    env = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 2}), episodes=[ep, load_eval_set("task1").episodes[0]])
+    env.reset(seed=0)
+    pol = ReferencePolicy(env)
+    pol.idle[1] = True
+    act = pol.act()
+    assert float(act[1].abs().sum()) == 0.0 and set(pol._plans) == {ep.episode_id}

@@ -283,13 +283,17 @@ class ReferencePolicy:
     # Replanning: when the base is this far (m) from the plan's pose after the head start, plan
     # again from where it is (a plan the tracker cannot follow, e.g. a sideways offset a diff
     # drive cannot remove, otherwise leaves an error that runs the base into a box); at most once
-    # per REPLAN_EVERY steps.
+    # per REPLAN_EVERY steps. By default only in episodes with a door: on Task 2 it completed #45
+    # and #57, on Task 1 it turned two marginal successes (#19, #42, tracking errors up to 0.15 m)
+    # into failures (a replanned path ran the base into a stall), so Task 1 plans once.
     REPLAN_ERROR = 0.1
     REPLAN_EVERY = 30
 
-    def __init__(self, env: MapMMVecEnv, replan: bool = True):
+    def __init__(self, env: MapMMVecEnv, replan: bool | None = None):
+        """replan: True / False for every episode; None: in episodes with a door."""
         self.env = env
         self.replan = replan
+        self.idle = np.zeros(env.num_envs, dtype=bool)  # rows to leave alone (their command is 0)
         self._plans: dict[str, dict] = {}
         n = env.num_envs
         self._k = [0] * n
@@ -314,6 +318,8 @@ class ReferencePolicy:
         out = np.zeros((env.num_envs, 2), dtype=np.float32)
         dt = cfg.dt
         for r in range(env.num_envs):
+            if self.idle[r]:
+                continue
             ep = env.episodes[r]
             t = int(env.t[r])
             if self._ep_ids[r] != ep.episode_id or t == 0:
@@ -331,7 +337,8 @@ class ReferencePolicy:
             rot = 2.0 * np.arccos(np.abs(win[:, 3:7] @ desired[r, 3:7]).clip(max=1.0))  # rad
             k = k0 + int(np.argmin(np.linalg.norm(win[:, :3] - desired[r, :3], axis=1) + self.ROT_WEIGHT * rot))
             self._k[r] = k
-            if (self.replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
+            replan = self.replan if self.replan is not None else ep.door is not None
+            if (replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
                     and t - self._last_replan[r] >= self.REPLAN_EVERY
                     and math.hypot(*(B[k, :2] - base[r, :2])) > self.REPLAN_ERROR):
                 p = self._row_plan[r] = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k)
@@ -376,11 +383,17 @@ class _ReferenceOnEnv:
     """`evaluate.play_episodes`' policy interface for the reference, which reads its env's state."""
 
     def __init__(self):
-        self.env, self.policy = None, None
+        self.env, self.policy, self._started = None, None, None
 
     def __call__(self, obs, env: MapMMVecEnv) -> torch.Tensor:
         if env is not self.env:  # a new chunk of episodes: a new env
             self.env, self.policy = env, ReferencePolicy(env)
+            self._started = np.zeros(env.num_envs, dtype=bool)
+        # Each row plays one episode; a row back at t = 0 was auto-reset after it finished and
+        # its commands are ignored, so it is not planned (or replanned) again.
+        t = env.t.numpy()
+        self.policy.idle |= self._started & (t == 0)
+        self._started |= t > 0
         return self.policy.act()
 
 
