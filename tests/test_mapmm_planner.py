@@ -122,14 +122,14 @@ def test_replan_starts_at_the_given_pose_and_step():
 
 def test_reference_replans_when_its_base_falls_off_the_plan():
     # task2 #57: the base fell behind its plan near a box and the arm failed 20 times (892 steps);
-    # planning again from the actual pose completes it with no failure.
+    # planning again from the actual pose (opt-in) completes it with no failure.
     from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
     from hpd_rearrange.mapmm.reference import ReferencePolicy
 
     ep = load_eval_set("task2").episodes[57]
     env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"main": 1}), episodes=[ep])
     env.reset(seed=0)
-    pol = ReferencePolicy(env)
+    pol = ReferencePolicy(env, replan=True)
     for _ in range(3000):
         _, _, term, trunc, info = env.step(pol.act())
         if bool(term[0] | trunc[0]):
@@ -138,13 +138,13 @@ def test_reference_replans_when_its_base_falls_off_the_plan():
     assert bool(info["success"][0]) and int(info["ik_failures"][0]) == 0, (int(info["ik_failures"][0]), int(info["base_collisions"][0]))
 
 
-def test_replanning_is_for_door_episodes_unless_asked_and_idle_rows_are_not_planned():
+def test_replanning_is_opt_in_and_idle_rows_are_not_planned():
     from hpd_rearrange.mapmm.env import MapMMConfig, MapMMVecEnv
     from hpd_rearrange.mapmm.reference import ReferencePolicy
 
     ep = load_eval_set("task1").episodes[12]
     counts = {}
-    for replan in (None, True):
+    for replan in (False, True):
         env = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 1}), episodes=[ep])
         env.reset(seed=0)
         pol = ReferencePolicy(env, replan=replan)
@@ -152,8 +152,8 @@ def test_replanning_is_for_door_episodes_unless_asked_and_idle_rows_are_not_plan
             if t == env.cfg.head_start_steps:
                 env.base[0, :2] += 0.3  # knock the base 0.4 m off its plan
             env.step(pol.act())
-        counts[replan] = pol.replans
-    assert counts == {None: 0, True: 1}, counts  # Task 1 has no door: replanning only when asked
+        counts[replan] = pol._last_replan[0] >= 0  # a replan was tried
+    assert counts == {False: False, True: True}, counts
     env = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 2}), episodes=[ep, load_eval_set("task1").episodes[0]])
     env.reset(seed=0)
     pol = ReferencePolicy(env)

@@ -295,6 +295,10 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
         idx[k - 1] = back[k, idx[k]]
     kb = P[np.arange(K), idx]  # (K, 3)
     pen = float(((~reach[np.arange(K), idx]) | (cl[np.arange(K), idx] < need)).sum())
+    # Can the base make the first move (start → keyframe 0) within its speeds? A replan that
+    # cannot is no better than the plan it would replace (the reference then keeps that one).
+    first_ok = bool(np.hypot(*(kb[0, :2] - start[:2])) <= MAX_LIN * max(lead, 1) / 0.9 + 1e-6
+                    and abs(_wrap(kb[0, 2] - start[2])) <= MAX_ANG * max(lead, 1) / 0.9 + 1e-6)
     loose = int((reach & ~strict)[np.arange(K), idx].sum())
     # Per step: linear in position, shortest-arc in yaw between keyframes; a replan starts with
     # the replanning pose at from_step.
@@ -315,7 +319,7 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     else:
         base[:] = kb_i[0]
     return {"poses": D, "goals": prog["goals"], "base": base, "keys": keys, "key_base": kb, "from_step": from_step,
-            "replan": replan, "progress": prog,
+            "replan": replan, "progress": prog, "first_move_ok": first_ok,
             "cost": float(acc[last]), "bad_states": pen, "loose_states": loose,
             "relative": np.stack(np.unravel_index(st["full"][idx], st["shape"]), 1)}
 

@@ -280,17 +280,15 @@ class ReferencePolicy:
 
     KX, KY, KTH = 4.0, 60.0, 5.0
     ROT_WEIGHT = 0.2  # m per rad in the progress match
-    # Replanning: when the base is this far (m) from the plan's pose after the head start, plan
-    # again from where it is (a plan the tracker cannot follow, e.g. a sideways offset a diff
-    # drive cannot remove, otherwise leaves an error that runs the base into a box); at most once
-    # per REPLAN_EVERY steps. By default only in episodes with a door: on Task 2 it completed #45
-    # and #57, on Task 1 it turned two marginal successes (#19, #42, tracking errors up to 0.15 m)
-    # into failures (a replanned path ran the base into a stall), so Task 1 plans once.
+    # Replanning (opt-in, `replan=True`): when the base is this far (m) from the plan's pose after
+    # the head start, plan again from where it is, at most once per REPLAN_EVERY steps, and follow
+    # the new plan only if its first move is within the base's speeds. Measured on the pinned sets
+    # it is no gain: Task 2 stayed at TCR 96% (it completed #45 and #57, and lost #8 and #90), and
+    # on Task 1 it lost #19 and #42 (97% against 99%); eval/mapmm/reference_notes.md.
     REPLAN_ERROR = 0.1
     REPLAN_EVERY = 30
 
-    def __init__(self, env: MapMMVecEnv, replan: bool | None = None):
-        """replan: True / False for every episode; None: in episodes with a door."""
+    def __init__(self, env: MapMMVecEnv, replan: bool = False):
         self.env = env
         self.replan = replan
         self.idle = np.zeros(env.num_envs, dtype=bool)  # rows to leave alone (their command is 0)
@@ -337,14 +335,15 @@ class ReferencePolicy:
             rot = 2.0 * np.arccos(np.abs(win[:, 3:7] @ desired[r, 3:7]).clip(max=1.0))  # rad
             k = k0 + int(np.argmin(np.linalg.norm(win[:, :3] - desired[r, :3], axis=1) + self.ROT_WEIGHT * rot))
             self._k[r] = k
-            replan = self.replan if self.replan is not None else ep.door is not None
-            if (replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
+            if (self.replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
                     and t - self._last_replan[r] >= self.REPLAN_EVERY
                     and math.hypot(*(B[k, :2] - base[r, :2])) > self.REPLAN_ERROR):
-                p = self._row_plan[r] = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k)
-                B = p["base"]
+                new = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k)
                 self._last_replan[r] = t
-                self.replans += 1
+                if new["first_move_ok"]:  # else the base could not follow the new plan either
+                    p = self._row_plan[r] = new
+                    B = p["base"]
+                    self.replans += 1
             if t < cfg.head_start_steps:
                 h = max(cfg.head_start_steps, 1)
                 s0 = np.array(ep.robot_start, dtype=np.float64)
