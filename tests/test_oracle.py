@@ -87,12 +87,13 @@ def test_certify_rejects_a_non_positive_limit_before_any_work(limit, tmp_path, c
 
 def test_certify_an_episode_file_is_named_after_it_and_resumes(tmp_path):
     # Fresh episodes (`episodes generate --seed …`) are certified from their file. A finished
-    # partial log resumes without running anything; lines of another file's episodes are not reused.
+    # partial log resumes without running anything; lines of another file's episodes or of
+    # another version of the expert are not reused.
     import dataclasses
 
     from hpd_rearrange.episodes.schema import save_dataset
     from hpd_rearrange.episodes.store import load_split
-    from hpd_rearrange.oracle.certify import certify
+    from hpd_rearrange.oracle.certify import certify, expert_digest
 
     ds = load_split("easy")
     sub = dataclasses.replace(ds, episodes=ds.episodes[:2])
@@ -101,9 +102,11 @@ def test_certify_an_episode_file_is_named_after_it_and_resumes(tmp_path):
     out = tmp_path / "cert"
     out.mkdir()
     recs = [{"index": k, "episode_id": ep.episode_id, "solved": k == 0, "steps": 400 + k,
-             "failure": None if k == 0 else "timeout"} for k, ep in enumerate(sub.episodes)]
+             "failure": None if k == 0 else "timeout", "expert": expert_digest()} for k, ep in enumerate(sub.episodes)]
     stale = {**recs[1], "episode_id": "another_file_00001", "solved": True}
-    (out / ".fresh_easy_s7.partial.jsonl").write_text("\n".join(json.dumps(r) for r in (stale, *recs)) + "\n")
+    older = {**recs[1], "expert": "an-older-expert", "solved": True}
+    lines = (*recs, stale, older)  # a later line for an index would win if it were reused
+    (out / ".fresh_easy_s7.partial.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
     summary = certify(str(path), out, workers=1)
     assert summary["split"] == "fresh_easy_s7" and summary["source"] == str(path)
     assert summary["episodes"] == 2 and summary["solved"] == 1 and summary["failures"] == {"timeout": 1}

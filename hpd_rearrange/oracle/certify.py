@@ -7,7 +7,8 @@ episode file, e.g. freshly generated episodes the expert was never tuned on).
 Writes `<out>/<split>.json`: per episode whether the oracle solved it within the 1500-step budget
 (magic grasp), the steps it used, and, if not, why (the expert's failure class, or "timeout").
 Results are appended to `<out>/.<split>.partial.jsonl` as episodes finish, so an interrupted run
-resumes; the final JSON is written atomically. The split file's sha256 is recorded.
+resumes (only lines of the same episode file and the same expert source, `expert_digest`); the
+final JSON is written atomically. The split file's sha256 is recorded.
 """
 
 from __future__ import annotations
@@ -46,6 +47,15 @@ def run_episode(env, expert, index: int, seed: int = 0) -> dict:
     }
 
 
+def expert_digest() -> str:
+    """A digest of the expert's source: partial results of another version are not resumed."""
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for name in ("expert.py", "arm_plan.py", "arm_ik.py"):
+        h.update((here / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _worker(args):
     split, indices, queue = args
     from ..envs import make_env
@@ -76,11 +86,13 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
     out_dir.mkdir(parents=True, exist_ok=True)
     partial = out_dir / f".{name}.partial.jsonl"
     done = {}
+    digest = expert_digest()
     if partial.exists():
         for line in partial.read_text().splitlines():
             try:
                 r = json.loads(line)
-                if 0 <= r["index"] < n and r["episode_id"] == ids[r["index"]]:  # not from another file of that name
+                # not from another file of that name, nor from another version of the expert
+                if 0 <= r["index"] < n and r["episode_id"] == ids[r["index"]] and r.get("expert") == digest:
                     done[r["index"]] = r
             except (json.JSONDecodeError, KeyError):
                 continue  # a line cut by an interruption
@@ -94,7 +106,7 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
             with ctx.Pool(len(chunks)) as pool:
                 job = pool.map_async(_worker, [(str(path), c, queue) for c in chunks if c])
                 for _ in range(len(todo)):
-                    r = queue.get()
+                    r = {**queue.get(), "expert": digest}
                     done[r["index"]] = r
                     log.write(json.dumps(r) + "\n")
                     log.flush()
@@ -108,7 +120,7 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
         "rate": round(len(solved) / max(len(results), 1), 4),
         "mean_steps_solved": round(sum(r["steps"] for r in solved) / max(len(solved), 1), 1),
         "failures": dict(Counter(r["failure"] for r in results if not r["solved"]).most_common()),
-        "split_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "split_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "expert": digest,
         "grasp_mode": "magic", "budget": 1500, "complete": limit is None or limit >= n,
         "wall_seconds_this_run": round(time.time() - t0, 1),
     }
