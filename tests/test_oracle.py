@@ -121,3 +121,33 @@ def test_certify_names_a_missing_episode_file(tmp_path, capsys):
     assert main(["certify", "--episodes", str(tmp_path / "none.json.gz"), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "none.json.gz" in err[0]
+
+
+def test_a_terminated_certification_leaves_no_workers(tmp_path):
+    # SIGTERM to `certify` (a queue or a scheduler stopping it) must take its spawned pool
+    # workers down too; the partial log keeps what finished, for the resume.
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    def children(pid):
+        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+        return [int(p) for p in out.split()]
+
+    p = subprocess.Popen([sys.executable, "-m", "hpd_rearrange.oracle", "certify", "--split", "easy", "--limit", "4",
+                          "--workers", "2", "--out", str(tmp_path / "cert")],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": os.getcwd()})
+    deadline = time.time() + 120
+    kids = []
+    while time.time() < deadline and len(kids) < 3:  # the manager and two pool workers
+        time.sleep(0.5)
+        kids = children(p.pid)
+    assert len(kids) >= 3, kids
+    time.sleep(2.0)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 143
+    time.sleep(1.0)
+    alive = [k for k in kids if os.path.exists(f"/proc/{k}") and "zombie" not in open(f"/proc/{k}/status").read()]
+    assert not alive, alive

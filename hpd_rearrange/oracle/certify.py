@@ -13,9 +13,13 @@ final JSON is written atomically. The split file's sha256 is recorded.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing as mp
+import signal
+import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -68,6 +72,20 @@ def _worker(args):
     env.close()
 
 
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """SIGTERM raises SystemExit (status 143), so that the worker pool and the queue's manager are
+    shut down on the way out: a parent killed outright leaves its spawned workers running."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: int | None = None) -> dict:
     """`split`: a split name (train / easy / hard) or the path of an episode file; the results are
     named after the split, or after the file (its name without .json.gz)."""
@@ -101,9 +119,9 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
     with partial.open("a") as log, tqdm(total=len(indices), initial=len(indices) - len(todo), desc=f"certify {name}") as bar:
         if todo:
             ctx = mp.get_context("spawn")
-            queue = ctx.Manager().Queue()
             chunks = [todo[w::max(1, workers)] for w in range(max(1, workers))]
-            with ctx.Pool(len(chunks)) as pool:
+            with _sigterm_as_exit(), ctx.Manager() as manager, ctx.Pool(len(chunks)) as pool:
+                queue = manager.Queue()
                 job = pool.map_async(_worker, [(str(path), c, queue) for c in chunks if c])
                 for _ in range(len(todo)):
                     r = {**queue.get(), "expert": digest}
