@@ -142,8 +142,8 @@ def _cmd_reference(args) -> int:
               f"({m['episodes']} episodes, {time.time() - t0:.0f} s)")
     notes_file = out / "reference_notes.md"
     md = reference_markdown(results, notes_file.read_text() if notes_file.is_file() else "")
-    atomic_write_text(Path(out) / "reference.json", json.dumps(results, indent=1) + "\n")
-    atomic_write_text(Path(out) / "reference.md", md)
+    atomic_write_text(out / "reference.json", json.dumps(results, indent=1) + "\n")
+    atomic_write_text(out / "reference.md", md)
     print(md)
     return 0
 

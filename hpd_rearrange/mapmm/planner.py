@@ -297,8 +297,9 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     pen = float(((~reach[np.arange(K), idx]) | (cl[np.arange(K), idx] < need)).sum())
     # Can the base make the first move (start → keyframe 0) within its speeds? A replan that
     # cannot is no better than the plan it would replace (the reference then keeps that one).
-    first_ok = bool(np.hypot(*(kb[0, :2] - start[:2])) <= MAX_LIN * max(lead, 1) / 0.9 + 1e-6
-                    and abs(_wrap(kb[0, 2] - start[2])) <= MAX_ANG * max(lead, 1) / 0.9 + 1e-6)
+    lead_s = max(lead, 1) * cfg.dt
+    first_ok = bool(np.hypot(*(kb[0, :2] - start[:2])) <= cfg.base_speed * lead_s + 1e-6
+                    and abs(_wrap(kb[0, 2] - start[2])) <= cfg.base_yaw_rate * lead_s + 1e-6)
     loose = int((reach & ~strict)[np.arange(K), idx].sum())
     # Per step: linear in position, shortest-arc in yaw between keyframes; a replan starts with
     # the replanning pose at from_step.
