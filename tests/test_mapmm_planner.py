@@ -13,6 +13,7 @@ from hpd_rearrange.mapmm.planner import (
     JOINT_MARGIN,
     MAX_ANG,
     MAX_LIN,
+    PlanWeights,
     gripper_progress,
     plan_base,
     reach_table,
@@ -70,15 +71,12 @@ def test_planned_reference_solves_a_pinned_episode_the_astar_one_failed():
     assert recs[0]["completed"] and recs[0]["ik_failures"] == 0 and recs[0]["base_collisions"] == 0, recs
 
 
-def test_task2_plan_pays_for_non_strict_states(monkeypatch):
+def test_task2_plan_pays_for_non_strict_states():
     # task2 #71 failed with 20 IK failures after the door: close poses earlier had slid the arm
     # into another branch. With a door, the plan avoids non-strict states where it can.
-    from hpd_rearrange.mapmm import planner
-
     ep = load_eval_set("task2").episodes[71]
     p = plan_base(ep)
-    monkeypatch.setattr(planner, "STRICT_COST", 0.0)
-    p0 = plan_base(ep)
+    p0 = plan_base(ep, weights=PlanWeights(strict=0.0))
     assert p["bad_states"] == 0 and p["loose_states"] < p0["loose_states"], (p["loose_states"], p0["loose_states"])
 
 
@@ -159,4 +157,36 @@ def test_replanning_is_opt_in_and_idle_rows_are_not_planned():
     pol = ReferencePolicy(env)
     pol.idle[1] = True
     act = pol.act()
-    assert float(act[1].abs().sum()) == 0.0 and set(pol._plans) == {ep.episode_id}
+    assert float(act[1].abs().sum()) == 0.0 and {key[0] for key in pol._plans} == {ep.episode_id}
+
+
+def _sideways(p: dict) -> float:
+    """Sum over the plan's keyframe moves of their deviation from a constant-curvature arc (m)."""
+    kb = p["key_base"]
+    dx, dy = np.diff(kb[:, 0]), np.diff(kb[:, 1])
+    c, s = np.cos(kb[:-1, 2]), np.sin(kb[:-1, 2])
+    fx, ly = c * dx + s * dy, -s * dx + c * dy
+    half = 0.5 * ((np.diff(kb[:, 2]) + np.pi) % (2 * np.pi) - np.pi)
+    return float(np.abs(ly * np.cos(half) - fx * np.sin(half)).sum())
+
+
+def test_a_stiffer_lateral_weight_plans_closer_to_what_a_diff_drive_follows():
+    # task2 #93: the first plan slides the base 0.12-0.16 m sideways along its approach and the
+    # base, which cannot slide, hits a box (20 collisions in 70 steps); reference variant 1
+    # (lateral 3000) completes it.
+    ep = load_eval_set("task2").episodes[93]
+    p, stiff = plan_base(ep), plan_base(ep, weights=PlanWeights(lateral=3000.0))
+    assert stiff["bad_states"] == 0
+    assert _sideways(stiff) < 0.7 * _sideways(p), (_sideways(stiff), _sideways(p))  # measured 0.55 m against 0.92 m
+
+
+def test_plan_weights_reject_bad_values_and_a_larger_margin_is_stricter():
+    import pytest
+
+    from hpd_rearrange.mapmm import planner
+
+    with pytest.raises(ValueError, match="PlanWeights.lateral"):
+        PlanWeights(lateral=-1.0)
+    with pytest.raises(ValueError, match="PlanWeights.joint_margin"):
+        PlanWeights(joint_margin=float("nan"))
+    assert planner._states(0.2)["strict"].sum() < planner._states(JOINT_MARGIN)["strict"].sum()

@@ -8,7 +8,7 @@ import sys
 import torch
 
 from hpd_rearrange.mapmm.generator import generate_episode
-from hpd_rearrange.mapmm.reference import astar, run_reference
+from hpd_rearrange.mapmm.reference import PLAN_VARIANTS, astar, run_reference, single_plan_records
 
 torch.set_num_threads(1)
 
@@ -43,3 +43,42 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
     assert "x.json.gz" in r.stderr
     r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "bench", "--envs", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "positive integer" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "reference", "--episodes", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "--out-dir" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "reference", "--variants", "99"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "--variants 99" in r.stderr
+
+
+def test_run_reference_plays_the_next_plan_variant_only_where_the_previous_ones_failed(monkeypatch):
+    # Selection logic with a stand-in for the env: episode e completes with variant v when (e, v)
+    # is in `wins`; every play is recorded.
+    from hpd_rearrange.mapmm import evaluate
+
+    class Ep:
+        def __init__(self, i):
+            self.episode_id = f"e{i}"
+
+    wins = {("e0", 0), ("e1", 2), ("e2", 1), ("e2", 2)}
+    played = []
+
+    def fake_play(eps, task, policy, num_envs=None, progress=False, desc="", traces=None):
+        v = PLAN_VARIANTS.index(policy.weights)
+        played.append((v, [e.episode_id for e in eps]))
+        return [{"episode_id": e.episode_id, "completed": (e.episode_id, v) in wins, "ik_failures": 10 * v + 1,
+                 "base_collisions": v, "length": 5, "return": 0.0} for e in eps]
+
+    monkeypatch.setattr(evaluate, "play_episodes", fake_play)
+    recs, _ = run_reference([Ep(i) for i in range(4)], "task1")
+    assert played == [(0, ["e0", "e1", "e2", "e3"]), (1, ["e1", "e2", "e3"]), (2, ["e1", "e3"]), (3, ["e3"])]
+    assert [r["plan_variant"] for r in recs] == [0, 2, 1, 0]
+    assert [r["plays"] for r in recs] == [1, 3, 2, 4]
+    assert [r["completed"] for r in recs] == [True, True, True, False]
+    assert recs[1]["ik_failures"] == 21 and recs[1]["first_play"] == {"ik_failures": 1, "base_collisions": 0,
+                                                                       "completed": False}
+    single = single_plan_records(recs)
+    assert [r["completed"] for r in single] == [True, False, False, False]
+    assert [r["ik_failures"] for r in single] == [1, 1, 1, 1]
+    recs1, _ = run_reference([Ep(i) for i in range(4)], "task1", variants=PLAN_VARIANTS[:1])
+    assert [r["completed"] for r in recs1] == [True, False, False, False] and len(played) == 5

@@ -8,9 +8,10 @@ import torch
 
 from hpd_rearrange.algos import PPOConfig, RecurrentPPO, RolloutCollector, RolloutStorage
 from hpd_rearrange.algos.ppo import linear_schedule, task_mean
+from hpd_rearrange.algos.storage import Minibatch
 from hpd_rearrange.envs.config import EnvConfig
 from hpd_rearrange.toy_envs import ToyEnvConfig, make_toy_env
-from tests.toy_envs import obs_space, one_thread, small_policy
+from tests.toy_envs import obs_space, one_thread, random_obs, small_policy
 
 
 @pytest.fixture(autouse=True)
@@ -204,8 +205,72 @@ def test_update_loss_is_the_mean_of_per_task_means_with_unequal_env_counts():
 
 
 def test_each_update_steps_the_learning_rate_schedule():
+    """The rate each update's optimizer steps use follows the configured linear decay
+    lr → lr_final over total_updates (then stays at lr_final), computed here from the config."""
     pol, st = _collected({"main": 2, "pick": 1})
-    ppo = RecurrentPPO(pol, PPOConfig(lr=1e-3, lr_final=0.0, num_minibatches=1, epochs=1), total_updates=4)
-    lrs = [ppo.update(st)["lr"] for _ in range(3)]
-    assert lrs == pytest.approx([0.75e-3, 0.5e-3, 0.25e-3])
-    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(0.25e-3)
+    cfg = PPOConfig(lr=1e-3, lr_final=2e-4, num_minibatches=1, epochs=1)
+    total = 4
+    ppo = RecurrentPPO(pol, cfg, total_updates=total)
+
+    def scheduled(u):  # the rate after u updates
+        return cfg.lr + (cfg.lr_final - cfg.lr) * min(u, total) / total
+
+    used, reported = [], []
+    for _ in range(total + 2):
+        used.append(ppo.optimizer.param_groups[0]["lr"])  # the rate this update's steps take
+        reported.append(ppo.update(st)["lr"])
+    assert used == pytest.approx([scheduled(u) for u in range(total + 2)], rel=1e-9)
+    assert reported == pytest.approx([scheduled(u) for u in range(1, total + 3)], rel=1e-9)
+    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(cfg.lr_final, rel=1e-9)
+    assert ppo.scheduler.last_epoch == ppo.updates == total + 2
+    # A constant schedule keeps cfg.lr.
+    const = PPOConfig(lr=1e-3, lr_final=2e-4, lr_schedule="constant", num_minibatches=1, epochs=1)
+    ppo = RecurrentPPO(pol, const, total_updates=total)
+    assert [ppo.update(st)["lr"] for _ in range(2)] == pytest.approx([const.lr] * 2, rel=1e-9)
+
+
+def test_minibatch_loss_by_hand_weighs_each_task_equally_not_each_sample():
+    """PPO's loss on a hand-made minibatch of three main-task columns and one navigate column
+    (9 against 3 samples), computed here from the policy's outputs with torch.distributions:
+    Eq. 4's first term is the mean over tasks of each task's sample mean; a plain sample mean
+    (main weighed 3:1) is a different number on this batch."""
+    torch.manual_seed(0)
+    pol = small_policy()
+    cfg = PPOConfig(clip=0.2, value_coef=0.5, entropy_coef=0.01, clip_value_loss=True)
+    ppo = RecurrentPPO(pol, cfg)  # SSD off: the loss is the RL loss alone
+    g = torch.Generator().manual_seed(0)
+    length, tasks = 3, torch.tensor([0, 0, 0, 1])
+    b = tasks.numel()
+    obs = random_obs(obs_space(), length, b, generator=g)
+    hidden = tuple(0.1 * torch.randn(2, b, 16, generator=g) for _ in range(2))
+    starts = torch.zeros(length, b, dtype=torch.bool)
+    starts[0] = True
+    with torch.no_grad():
+        out = pol.evaluate(obs, hidden, starts, tasks)
+    dist = torch.distributions.Normal(out.mean, out.log_std.exp())
+    actions = dist.sample()
+    log_prob = dist.log_prob(actions).sum(-1)
+    old_log_probs = log_prob + (torch.rand(length, b, generator=g) - 0.5)  # ratios in ~[0.6, 1.6]: some clipped
+    old_values = out.value + (torch.rand(length, b, generator=g) - 0.5)  # some value predictions clipped
+    returns = torch.randn(length, b, generator=g)
+    advantages = torch.where(tasks == 0, 1.0, -2.0).expand(length, b) + 0.1 * torch.randn(length, b, generator=g)
+    mb = Minibatch(obs=obs, hidden=hidden, episode_starts=starts, prev_actions=torch.zeros(length, b, 10),
+                   task_ids=tasks, actions=actions, old_log_probs=old_log_probs, old_values=old_values,
+                   advantages=advantages, returns=returns, relevance=torch.zeros(length, b, 4),
+                   prior_mean=None, prior_log_std=None)
+    loss, stats, *_ = ppo._minibatch_loss(mb)
+
+    ratio = (log_prob - old_log_probs).exp()
+    assert bool(((ratio - 1).abs() > cfg.clip).any()) and bool(((ratio - 1).abs() < cfg.clip).any())
+    surrogate = torch.min(ratio * advantages, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * advantages)
+    v_clip = old_values + (out.value - old_values).clamp(-cfg.clip, cfg.clip)
+    value_loss = 0.5 * torch.max((out.value - returns) ** 2, (v_clip - returns) ** 2)
+    per_sample = -surrogate + cfg.value_coef * value_loss - cfg.entropy_coef * dist.entropy().sum(-1)
+    task_means = [per_sample[:, tasks == t].mean() for t in (0, 1)]
+    expected = float(sum(task_means) / 2)
+    sample_mean = float(per_sample.mean())
+    assert abs(expected - sample_mean) > 0.2  # the two weightings are far apart on this batch
+    assert loss.item() == pytest.approx(expected, rel=1e-5, abs=1e-6)
+    assert stats["loss/rl"] == pytest.approx(expected, rel=1e-5, abs=1e-6)
+    assert [stats["loss_task/main"], stats["loss_task/navigate"]] == pytest.approx(
+        [float(m) for m in task_means], rel=1e-5, abs=1e-6)

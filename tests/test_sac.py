@@ -5,8 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from hpd_rearrange.algos.sac import SAC, ReplayBuffer, SACConfig, squash_correction
+from hpd_rearrange.algos import FinetuneConfig
+from hpd_rearrange.algos.sac import SAC, Batch, ReplayBuffer, SACConfig, squash_correction
 from hpd_rearrange.config import load_config
+from hpd_rearrange.policy import distributions as D
+from hpd_rearrange.policy.sac_nets import SquashedGaussianActor
 from hpd_rearrange.train import TrainConfig, train
 from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint
 from tests.toy_envs import ReachBanditVecEnv, one_thread
@@ -45,6 +48,60 @@ def test_sac_learns_a_reaching_bandit():
             agent.update(buf.sample(128))
     assert sum(rewards[:10]) / 10 < -0.6  # a random reach misses by ~0.9
     assert sum(rewards[-20:]) / 20 > -0.3, rewards[-20:]
+
+
+def _spd_pull(omega_prime: float, updates: int = 150):
+    """SAC with SPD at lr 1e-2 from a prior π (mean-head bias 0.8, log-std bias −1.2: std ≈ 0.3) and
+    π̂ displaced from it (biases 0.2 and −0.6). Q_{R⁺} ≡ 0 exactly: the critics' output layers are zero, γ = 0 and
+    R⁺ = reward − ω·prior_reward = 0, so the critic target and gradient are 0 and the actor's
+    loss (Eq. 8) is E_{a∼π̂}[α̂·log π̂(a|o) − ω'·log π(a|o)] — with ω' = α̂, α̂·KL(π̂ ‖ π).
+    Returns KL(π̂ ‖ π) on the batch before and after, the first and last updates' stats, and
+    whether the critic stayed at its start."""
+    torch.manual_seed(0)
+    prior = SquashedGaussianActor(3, 2, [16], -5.0, 2.0)
+    with torch.no_grad():
+        prior.mean.bias.fill_(0.8)
+        prior.log_std.bias.fill_(-1.2)
+    ft = FinetuneConfig(method="spd", prior="prior.pt", omega=1.0, omega_prime=omega_prime, alpha_hat=1.0)
+    agent = SAC(3, 2, SACConfig(hidden=[16], lr=1e-2, gamma=0.0), ft, prior)
+    with torch.no_grad():
+        for net in (agent.critic, agent.critic_target):
+            for q in (net.q1, net.q2):
+                q[-1].weight.zero_()
+                q[-1].bias.zero_()
+        agent.actor.mean.bias.add_(-0.6)
+        agent.actor.log_std.bias.add_(0.6)
+    critic_before = {k: v.clone() for k, v in agent.critic.state_dict().items()}
+    g = torch.Generator().manual_seed(1)
+    obs = torch.randn(64, 3, generator=g)
+    reward = torch.randn(64, generator=g)
+    batch = Batch(obs=obs, action=torch.rand(64, 2, generator=g) * 2 - 1, reward=reward, prior_reward=reward,
+                  next_obs=torch.randn(64, 3, generator=g), terminal=torch.zeros(64))
+
+    def kl() -> float:
+        with torch.no_grad():
+            return float(D.kl(*agent.actor.dist(obs), *prior.dist(obs)).mean())
+
+    kl_start = kl()
+    stats = [agent.update(batch) for _ in range(updates)]
+    critic_still = all(torch.equal(v, agent.critic.state_dict()[k]) for k, v in critic_before.items())
+    return kl_start, kl(), stats[0], stats[-1], critic_still
+
+
+def test_sac_spd_term_pulls_the_new_actor_to_the_prior():
+    """Eq. 8's ω'·log π term at a real learning rate: it is what moves π̂ back to the prior π.
+    Without it (ω' = 0, or the term dropped) the actor only maximises its entropy and drifts
+    away from π."""
+    kl_start, kl_end, first, last, critic_still = _spd_pull(omega_prime=1.0)
+    assert critic_still  # Q_{R⁺} stayed 0: the actor's updates came from the entropy and prior terms only
+    assert kl_start > 1.0
+    assert kl_end < 0.05 * kl_start, (kl_start, kl_end)
+    # The logged SPD term: log π of π̂'s actions rises as π̂ approaches the prior.
+    assert last["spd/prior_log_prob"] > first["spd/prior_log_prob"] + 3.0, (first, last)
+    # Control: the same run without the prior term moves π̂ further away.
+    kl_start0, kl_end0, *_ = _spd_pull(omega_prime=0.0)
+    assert kl_start0 == pytest.approx(kl_start)
+    assert kl_end0 > kl_start0, (kl_start0, kl_end0)
 
 
 SAC_TINY = ["algo=sac", "env_kind=toy", "env.obs_mode=state", "env.tasks={navigate: 4}", "sac.hidden=[16]",

@@ -183,8 +183,10 @@ def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
     assert [h["step"] for h in hist][-1] == 96
 
     out = tmp_path / "eval"
-    assert mapmm_main(["eval", "--task", "task1", "--checkpoint", str(run / "checkpoints" / "last.pt"),
-                       "--num", "2", "--out-dir", str(out), "--name", "tiny"]) == 0
+    from hpd_rearrange.eval.__main__ import main as eval_main  # `python -m hpd_rearrange.eval mapmm …`
+
+    assert eval_main(["mapmm", "--task", "task1", "--checkpoint", str(run / "checkpoints" / "last.pt"),
+                      "--num", "2", "--out-dir", str(out), "--name", "tiny"]) == 0
     doc = json.loads((out / "task1.json").read_text())
     assert doc["episodes"] == 2 and doc["reduced"] and len(doc["runs"][0]["episodes"]) == 2
     assert set(doc["summary"]) >= {"AIKF", "ABC", "TCR", "PSR"} and doc["runs"][0]["step"] == 96

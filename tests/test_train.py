@@ -4,6 +4,7 @@ checks, fine-tuning from a prior checkpoint, and the shipped configs."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -89,6 +90,21 @@ def test_resume_reproduces_the_next_update(tmp_path):
     # ... and the update after the checkpoint really changed the weights.
     before = load_checkpoint(a / "checkpoints" / "update_000002.pt")["model"]
     assert any(not torch.equal(before[k], full["model"][k]) for k in before)
+
+
+def test_the_trainer_decays_the_learning_rate_over_the_run(tmp_path):
+    """Each update's checkpoint holds the rate of the configured linear decay ppo.lr → ppo.lr_final
+    over the run's updates (total_steps / (rollout_steps × envs)), computed here from the config."""
+    run = tmp_path / "run"
+    cfg = tiny(run, "total_steps=96", "ppo.lr=1e-3", "ppo.lr_final=1e-4", "log.checkpoint_every=1",
+               "log.keep_all_checkpoints=true")
+    summary = train(cfg)
+    total = math.ceil(cfg.total_steps / (cfg.ppo.rollout_steps * sum(cfg.env.tasks.values())))
+    assert summary["updates"] == total > 1
+    lrs = [load_checkpoint(run / "checkpoints" / f"update_{u:06d}.pt")["learner"]["optimizer"]["param_groups"][0]["lr"]
+           for u in range(1, total + 1)]
+    expected = [cfg.ppo.lr + (cfg.ppo.lr_final - cfg.ppo.lr) * u / total for u in range(1, total + 1)]
+    assert lrs == pytest.approx(expected, rel=1e-9)
 
 
 def test_loading_a_checkpoint_of_another_architecture_is_a_clear_error(tmp_path):

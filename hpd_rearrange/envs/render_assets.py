@@ -27,15 +27,11 @@ import xml.etree.ElementTree as ET
 from importlib.metadata import version
 from pathlib import Path
 
+from ..fetch_model import fetch_urdf_path
+
 RENDER_MESH_MODES = ("full", "decimated", "collision")
 DEFAULT_MAX_FACES = 300
 FORMAT_VERSION = 2  # bump when the generated files change for the same inputs
-
-
-def _fetch_urdf() -> Path:
-    from mani_skill.agents.robots.fetch.fetch import Fetch
-
-    return Path(Fetch.urdf_path)
 
 
 def cache_root() -> Path:
@@ -48,7 +44,7 @@ def cache_root() -> Path:
 
 def _key(mode: str, max_faces: int) -> str:
     # The source path is in the key: the generated URDF points at its collision meshes by path.
-    raw = f"fetch|{mode}|{max_faces}|{_fetch_urdf()}|mani-skill={version('mani-skill')}|v{FORMAT_VERSION}"
+    raw = f"fetch|{mode}|{max_faces}|{fetch_urdf_path()}|mani-skill={version('mani-skill')}|v{FORMAT_VERSION}"
     return f"fetch_{mode}_{max_faces}_{hashlib.sha256(raw.encode()).hexdigest()[:10]}"
 
 
@@ -114,7 +110,7 @@ def _visual_collision_pairs(root: ET.Element) -> dict[str, str]:
 
 
 def _generate(out: Path, mode: str, max_faces: int) -> None:
-    src_urdf = _fetch_urdf()
+    src_urdf = fetch_urdf_path()
     src_dir = src_urdf.parent
     tree = ET.parse(src_urdf)
     root = tree.getroot()
@@ -147,11 +143,11 @@ def fetch_render_urdf(mode: str = "decimated", max_faces: int = DEFAULT_MAX_FACE
     if mode not in RENDER_MESH_MODES:
         raise ValueError(f"render mesh mode must be one of {RENDER_MESH_MODES}, got {mode!r}")
     if mode == "full":
-        return str(_fetch_urdf())
+        return str(fetch_urdf_path())
     if mode == "decimated" and max_faces < 4:
         raise ValueError(f"max_faces must be at least 4, got {max_faces}")
     final = cache_root() / _key(mode, max_faces)
-    urdf = final / _fetch_urdf().name
+    urdf = final / fetch_urdf_path().name
     if urdf.exists():
         return str(urdf)
     final.parent.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,11 @@ run is labelled "reduced" in its outputs. --max-steps shortens the 1500-step hor
   python -m hpd_rearrange.eval --checkpoint runs/ssd_easy/checkpoints/last.pt --name "SSD (Easy)"
   python -m hpd_rearrange.eval --pin-splits      # record the current split files' hashes in eval/splits.json
 
+The map-based system's SAC checkpoints (`env_kind: mapmm`) are scored in Table I's layout by the
+`mapmm` sub-command, the same as `python -m hpd_rearrange.mapmm eval` (see its --help):
+
+  python -m hpd_rearrange.eval mapmm --task task1 --checkpoint runs/mapmm_task1_ssd/checkpoints/last.pt
+
 Exit status: 0 done, 2 bad input (checkpoint, split, options; nothing written), 1 a failure
 while running episodes (nothing written).
 """
@@ -61,6 +66,11 @@ def parse_args(argv: list[str] | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["mapmm"]:
+        from ..mapmm.__main__ import main as mapmm_main
+
+        return mapmm_main(["eval", *argv[1:]])
     args = parse_args(argv)
     if args.pin_splits:
         from .splits import pin_splits, pins_path

@@ -6,9 +6,12 @@
       in eval/mapmm/pins.json (loading then checks it).
   stats {task1,task2,PATH}
       Counts of rooms, boxes by kind, goals, gripper path lengths.
-  reference [--task task1 task2] [--num N] [--out-dir eval/mapmm] [--envs K]
-      Run the scripted reference (reference.py) on the pinned evaluation sets; writes
-      reference.json (per-episode records + metrics) and reference.md (Table I layout).
+  reference [--task task1 task2 | --episodes PATH ...] [--num N] [--out-dir eval/mapmm] [--envs K]
+            [--variants V]
+      Run the scripted reference (reference.py) on the pinned evaluation sets (or on episode files,
+      e.g. freshly generated ones; then --out-dir is required); writes reference.json (per-episode
+      records + metrics) and reference.md (Table I layout). Each episode is played with the plan
+      variants in turn until one completes (--variants 1: the first plan only).
   draw {task1,task2,PATH} --out DIR [--index K] [--rollout] [--mp4] [--checkpoint CKPT]
       <episode>_map.png (top-down), <episode>_local.png (the 30 × 30 map at the start);
       --rollout plays the reference (or --checkpoint's policy) and draws its base path and
@@ -90,21 +93,29 @@ def _cmd_stats(args) -> int:
 def reference_markdown(results: dict, notes: str = "") -> str:
     """reference.md from the results of `reference` (per task: metrics, seconds, episode records)."""
     from .metrics import summarize_runs, table_markdown
+    from .reference import single_plan_records
 
     table = {t: summarize_runs([r["episodes"]]) for t, r in results.items()}
+    single = {t: summarize_runs([single_plan_records(r["episodes"])]) for t, r in results.items()}
+    variants = max(r.get("variants", 1) for r in results.values())
+    sets = ", ".join(f"`{r['set']}`" for r in results.values())
     secs = sum(r["seconds"] for r in results.values())
     per_task = ", ".join(f"{t} {r['seconds']:.0f} s" for t, r in results.items())
-    lines = ["# Map-based system: scripted reference on the evaluation sets", "",
+    lines = ["# Map-based system: scripted reference on the evaluation sets", "", f"Episode sets: {sets}.", "",
              "The planned reference (`ReferencePolicy`, `hpd_rearrange/mapmm/reference.py`): the base trajectory is "
              "planned offline per episode (`planner.py`: dynamic programming over base poses relative to the gripper "
              "from which the env's own IK reaches each upcoming desired gripper pose, clear of the map and the door "
              "leaf), then tracked; the env, its motion generator, IK and failure rules are unchanged. The reference "
-             "and the env are deterministic, so a run is the same for every seed: one run, std 0.", "",
+             "and the env are deterministic, so a run is the same for every seed: one run, std 0. "
+             f"Plan, verify, select: an episode the first plan does not complete is played again with the next of "
+             f"{variants} plan variants (`reference.PLAN_VARIANTS`, different cost weights) until one completes; the "
+             "row \"first plan only\" is the reference without that selection.", "",
              f"Command: `python -m hpd_rearrange.mapmm reference` ({', '.join(results)}; "
              f"{', '.join(str(r['metrics']['episodes']) for r in results.values())} episodes; one torch thread). "
              f"Wall time {secs / 60:.1f} min ({per_task}). "
              "Per-episode records: `reference.json`.", "",
-             table_markdown({"Scripted reference (planned)": table}, tuple(results)).rstrip(), ""]
+             table_markdown({"Scripted reference (planned)": table, "first plan only": single},
+                            tuple(results)).rstrip(), ""]
     goal = [f"{t.replace('task', 'Task ')} {'met' if r['metrics']['TCR'] >= 98 else '**not met**'} "
             f"({r['metrics']['TCR']:.0f}%)" for t, r in results.items()]
     lines += [f"**Goal (TCR ≥ 98% on both sets):** {', '.join(goal)}.", ""]
@@ -114,8 +125,9 @@ def reference_markdown(results: dict, notes: str = "") -> str:
                   for k, e in enumerate(r["episodes"]) if not e["completed"]]
         flawed = [f"#{k}" for k, e in enumerate(r["episodes"])
                   if e["completed"] and (e["ik_failures"] or e["base_collisions"])]
+        chosen = [f"#{k} (variant {e['plan_variant']})" for k, e in enumerate(r["episodes"]) if e.get("plan_variant")]
         lines.append(f"- {name}: not completed: {', '.join(missed) or 'none'}; completed with failures: "
-                     f"{', '.join(flawed) or 'none'}.")
+                     f"{', '.join(flawed) or 'none'}; completed by a later plan variant: {', '.join(chosen) or 'none'}.")
     if notes:
         lines += ["", notes.strip()]
     return "\n".join(lines) + "\n"
@@ -125,23 +137,36 @@ def _cmd_reference(args) -> int:
     import torch
 
     from .metrics import episode_metrics
-    from .reference import run_reference
+    from .reference import PLAN_VARIANTS, run_reference
 
     torch.set_num_threads(args.threads)
+    if args.episodes and not args.out_dir:
+        return cli_error("reference: --episodes needs --out-dir (the default folder holds the pinned sets' results)")
+    args.variants = args.variants or len(PLAN_VARIANTS)
+    if args.variants > len(PLAN_VARIANTS):
+        return cli_error(f"reference: --variants {args.variants} is more than the {len(PLAN_VARIANTS)} plan variants")
     out = Path(args.out_dir) if args.out_dir else eval_dir()
+    if args.episodes:
+        sources = [(load_dataset(p), str(p)) for p in args.episodes]
+    else:
+        sources = [(load_eval_set(t), str(eval_set_path(t).relative_to(eval_dir().parents[1]))) for t in args.task]
+    tasks = [ds.task for ds, _ in sources]
+    if len(set(tasks)) < len(tasks):
+        return cli_error(f"reference: two episode files of the same task ({tasks}); run them one at a time")
     results = {}
-    for task in args.task:
-        ds = load_eval_set(task)
+    for ds, where in sources:
+        task = ds.task
         eps = ds.episodes[:args.num] if args.num else ds.episodes
         t0 = time.time()
-        recs, _ = run_reference(eps, task, num_envs=args.envs, progress=True)
+        recs, _ = run_reference(eps, task, num_envs=args.envs, progress=True, variants=PLAN_VARIANTS[:args.variants])
         m = episode_metrics(recs)
         results[task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs,
-                         "set": str(eval_set_path(task).relative_to(eval_dir().parents[1]))}
+                         "set": where, "seed": ds.seed, "variants": args.variants}
         print(f"{task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%  "
               f"({m['episodes']} episodes, {time.time() - t0:.0f} s)")
-    notes_file = out / "reference_notes.md"
-    md = reference_markdown(results, notes_file.read_text() if notes_file.is_file() else "")
+    notes_file = eval_dir() / "reference_notes.md"
+    notes = notes_file.read_text() if notes_file.is_file() and not args.episodes else ""
+    md = reference_markdown(results, notes)
     atomic_write_text(out / "reference.json", json.dumps(results, indent=1) + "\n")
     atomic_write_text(out / "reference.md", md)
     print(md)
@@ -277,6 +302,9 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("source")
     r = sub.add_parser("reference", help="run the scripted reference on the evaluation sets")
     r.add_argument("--task", nargs="+", choices=MAIN_TASKS, default=list(MAIN_TASKS))
+    r.add_argument("--episodes", nargs="+", default=None, help="episode files instead of the pinned sets")
+    r.add_argument("--variants", type=positive_int, default=None,
+                   help="how many plan variants to try (default: all; 1: the first plan only)")
     r.add_argument("--num", type=positive_int, default=None)
     r.add_argument("--envs", type=positive_int, default=50)
     r.add_argument("--out-dir", type=output_dir, default=None)

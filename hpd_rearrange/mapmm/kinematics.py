@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import torch
 
+from ..fetch_model import fetch_urdf_bytes
 from .geometry import matrix_to_quat, normalize, quat_conj, quat_log, quat_mul, rotation_error
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
@@ -42,18 +43,6 @@ ARM_SPHERES = (("shoulder_lift_link", 0.0, 0.08), ("upperarm_roll_link", 0.07, 0
                ("gripper_link", 0.03, 0.04))
 
 
-def fetch_urdf_path() -> str:
-    from mani_skill import PACKAGE_ASSET_DIR
-
-    return f"{PACKAGE_ASSET_DIR}/robots/fetch/fetch.urdf"
-
-
-@lru_cache(maxsize=1)
-def _urdf_bytes() -> bytes:
-    with open(fetch_urdf_path(), "rb") as f:
-        return f.read()
-
-
 def _urdf_joint_types(urdf: bytes) -> dict[str, str]:
     return {j.get("name"): j.get("type") for j in ET.fromstring(urdf).iter("joint")}
 
@@ -64,7 +53,7 @@ class FetchArm:
     def __init__(self, damping: float = 0.05, rot_weight: float = 0.5):
         import pytorch_kinematics as pk
 
-        urdf = _urdf_bytes()
+        urdf = fetch_urdf_bytes()
         # pytorch_kinematics prints warnings about URDF tags it does not know; they are harmless.
         with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
             self.chain = pk.build_serial_chain_from_urdf(urdf, end_link_name="gripper_link", root_link_name="base_link")

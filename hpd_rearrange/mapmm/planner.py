@@ -10,7 +10,8 @@ the whole gripper path are known in advance).
    40 iterations) on a grid of level gripper poses relative to the base: distance d from the base
    centre, bearing α, the gripper's yaw relative to the base ρ, height z. A cell counts as
    reachable when the solve ends well inside N²M²'s tolerance (≤ 5 mm, rotation error ≤ 1e-3),
-   and as strict when, in addition, every bounded joint stays `JOINT_MARGIN` inside its limits.
+   and as strict when, in addition, every bounded joint stays `JOINT_MARGIN` (`PlanWeights.joint_margin`)
+   inside its limits.
    Non-strict cells (mostly close poses, d ≲ 0.65 m, where the wrist flex presses its stop) are
    where the env's IK, which tracks from the current joints, slides along the arm's null space
    into another branch (upper-arm roll near ±1.5, shoulder pan at its limit) and fails many steps
@@ -27,7 +28,9 @@ the whole gripper path are known in advance).
    non-holonomic part (the endpoint's deviation from a constant-curvature arc: a diff drive
    cannot slide sideways), and infeasible speeds (more than 90% of 0.2 m/s or 1 rad/s over the
    keyframe's steps) with a large penalty; every state adds a comfort cost (bearing, relative
-   yaw, distance away from 0.7 m), a clearance cost, and `STRICT_COST` when it is not strict.
+   yaw, distance away from 0.7 m), a clearance cost, and `PlanWeights.strict` when it is not strict.
+   The weights that trade one risk against another are a `PlanWeights`; the reference tries a few
+   of them per episode (`reference.PLAN_VARIANTS`).
    The head start (`head_start_steps`, the gripper waiting at the carry pose) gives extra
    transitions at keyframe 0 from the start pose.
 The result is a base pose per step of D (keyframes joined linearly), which the reference tracks.
@@ -36,6 +39,7 @@ The result is a base pose per step of D (keyframes joined linearly), which the r
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -64,7 +68,26 @@ MAX_LIN = 0.9 * 0.2 * 0.1  # m per step the plan may ask of the base
 MAX_ANG = 0.9 * 1.0 * 0.1  # rad per step
 JOINT_MARGIN = 0.1  # rad: a "strict" cell's IK solution keeps this far from every bounded joint's limit
 NEIGHBOURS = (1, 2, 3)  # a transition's reach in fine cells of d, α, ρ per keyframe
-STRICT_COST = 4.0  # per keyframe in a reachable but not strict state (episodes with a door only, see 2.)
+
+
+@dataclass(frozen=True)
+class PlanWeights:
+    """The plan's cost weights that trade one risk against another (the reference tries several,
+    `reference.PLAN_VARIANTS`): a larger `lateral` keeps plans closer to what a diff drive can follow
+    (fewer sideways slides near boxes, but less room to manoeuvre); a larger `joint_margin` keeps the
+    arm further from its limits; a smaller `unreachable` lets the plan accept a few IK failures
+    instead of a detour."""
+
+    lateral: float = 300.0  # per metre of a transition's deviation from a constant-curvature arc
+    unreachable: float = 300.0  # per keyframe in a state the IK cannot reach
+    strict: float = 4.0  # per keyframe in a reachable but not strict state (episodes with a door only, see 2.)
+    joint_margin: float = JOINT_MARGIN  # rad: what "strict" means
+
+    def __post_init__(self) -> None:
+        for name in ("lateral", "unreachable", "strict", "joint_margin"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"PlanWeights.{name}: expected a finite number ≥ 0, got {v!r}")
 
 
 @lru_cache(maxsize=1)
@@ -171,8 +194,8 @@ def _grid_states():
     return d.reshape(-1), a.reshape(-1), r.reshape(-1)
 
 
-@lru_cache(maxsize=1)
-def _states() -> dict:
+@lru_cache(maxsize=4)
+def _states(margin: float = JOINT_MARGIN) -> dict:
     """The fine states reachable at some height (the others are never used), their neighbour
     structure (predecessor of each state under each offset, −1 when absent) and comfort cost."""
     shape = (len(D_FINE), len(A_FINE), len(R_FINE))
@@ -193,7 +216,7 @@ def _states() -> dict:
     d, a, r = (v[full] for v in _grid_states())
     comfort = 0.5 * (a / 0.6) ** 2 + 0.5 * (r / 0.8) ** 2 + 0.5 * ((d - 0.7) / 0.15) ** 2
     reach = _fine_reach().reshape(len(Z_COARSE), -1)[:, full]
-    strict = _fine_reach(JOINT_MARGIN).reshape(len(Z_COARSE), -1)[:, full]
+    strict = _fine_reach(margin).reshape(len(Z_COARSE), -1)[:, full]
     return {"full": full, "pred": pred, "d": d, "a": a, "r": r, "comfort": comfort, "reach": reach, "strict": strict,
             "shape": shape}
 
@@ -210,14 +233,14 @@ def _state_poses(g: np.ndarray) -> np.ndarray:
     return np.stack([bx, by, _wrap(th)], -1)
 
 
-def _z_ok_states(z: np.ndarray, key: str = "reach") -> np.ndarray:
-    reach = _states()[key]
+def _z_ok_states(z: np.ndarray, key: str = "reach", margin: float = JOINT_MARGIN) -> np.ndarray:
+    reach = _states(margin)[key]
     lo = np.clip(np.searchsorted(Z_COARSE, z) - 1, 0, len(Z_COARSE) - 1)
     hi = np.clip(lo + 1, 0, len(Z_COARSE) - 1)
     return reach[lo] & reach[hi]
 
 
-def _transition(p0, p1, steps, c0=None, s0=None):
+def _transition(p0, p1, steps, c0=None, s0=None, lateral_cost: float = PlanWeights.lateral):
     """Cost of moving a diff-drive base from poses p0 to p1 (…, 3) in `steps` env steps."""
     dx, dy = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
     c = np.cos(p0[..., 2]) if c0 is None else c0
@@ -228,12 +251,13 @@ def _transition(p0, p1, steps, c0=None, s0=None):
     half = 0.5 * dth
     lateral = np.abs(ly * np.cos(half) - fx * np.sin(half))
     over = np.maximum(chord - MAX_LIN * steps, 0.0) * 50.0 + np.maximum(np.abs(dth) - MAX_ANG * steps, 0.0) * 10.0
-    return (chord + 0.15 * np.abs(dth) + 0.3 * chord * (fx < 0) + 300.0 * lateral + 100.0 * over
+    return (chord + 0.15 * np.abs(dth) + 0.3 * chord * (fx < 0) + lateral_cost * lateral + 100.0 * over
             + 1000.0 * (over > 0.5))
 
 
 def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | None = None,
-              start: tuple[float, float, float] | None = None, from_step: int = 0) -> dict:
+              start: tuple[float, float, float] | None = None, from_step: int = 0,
+              weights: PlanWeights | None = None) -> dict:
     """The planned base pose for every step of the gripper path (see the module docstring).
 
     `start`, `from_step`: replan from this base pose while the desired gripper pose is at step
@@ -241,11 +265,13 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     first keyframe is then `KEY_STEPS` ahead, the plan begins at `start` at `from_step`, and
     steps before `from_step` keep the start pose.
     The default is the episode's start pose at step 0, with the head start before keyframe 0.
+    `weights`: the cost weights (default `PlanWeights()`).
 
     Returns {"poses": D (T+1, 7), "base": (T+1, 3), "cost": total, "bad_states": keyframes in an
     unreachable or uncleared state (0 for a clean plan), "loose_states": keyframes in a reachable
     state whose IK solution comes within JOINT_MARGIN of a joint limit, …}."""
     cfg = cfg or MapMMConfig()
+    w = weights or PlanWeights()
     prog = progress or gripper_progress(ep, cfg)
     D, angle = prog["poses"], prog["door_angle"]
     T = len(D) - 1
@@ -265,17 +291,17 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
             (x0, y0), (x1, y1) = leaf_segment(ep.door, float(angle[keys[k]]))
             dl = point_segment_distance(P[k, :, 0], P[k, :, 1], x0, y0, x1, y1) - ep.door.thickness / 2 - 0.02
             cl[k] = np.minimum(cl[k], dl)
-    st = _states()
-    reach = _z_ok_states(g[:, 2])
-    strict = _z_ok_states(g[:, 2], "strict")
-    state_cost = (st["comfort"][None] + 3.0 * np.maximum(0.5 - cl, 0.0) + 300.0 * (~reach)
-                  + (STRICT_COST if ep.door is not None else 0.0) * (reach & ~strict)
+    st = _states(w.joint_margin)
+    reach = _z_ok_states(g[:, 2], margin=w.joint_margin)
+    strict = _z_ok_states(g[:, 2], "strict", w.joint_margin)
+    state_cost = (st["comfort"][None] + 3.0 * np.maximum(0.5 - cl, 0.0) + w.unreachable * (~reach)
+                  + (w.strict if ep.door is not None else 0.0) * (reach & ~strict)
                   + 3000.0 * (cl < need) + 3000.0 * np.maximum(need - cl, 0.0) / 0.05)
     # The first keyframe: from the start pose during the head start (or from the replanning pose
     # over the steps to the first keyframe).
     start = np.array(ep.robot_start if not replan else start, dtype=np.float64)
     lead = (keys[0] - from_step) if replan else cfg.head_start_steps
-    acc = _transition(start[None], P[0], max(lead, 1)) + state_cost[0]
+    acc = _transition(start[None], P[0], max(lead, 1), lateral_cost=w.lateral) + state_cost[0]
     back = np.zeros((K, S), dtype=np.int64)
     valid = st["pred"] >= 0
     predc = np.where(valid, st["pred"], 0)
@@ -283,7 +309,7 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
     for k in range(1, K):
         steps = float(keys[k] - keys[k - 1])
         p0 = P[k - 1][predc]  # (O, S, 3): predecessor poses
-        cost = _transition(p0, P[k][None], steps, cosP[k - 1][predc], sinP[k - 1][predc]) + acc[predc]
+        cost = _transition(p0, P[k][None], steps, cosP[k - 1][predc], sinP[k - 1][predc], w.lateral) + acc[predc]
         cost = np.where(valid, cost, np.inf)
         o = np.argmin(cost, axis=0)
         acc = cost[o, np.arange(S)] + state_cost[k]
@@ -325,4 +351,4 @@ def plan_base(ep: MapEpisode, cfg: MapMMConfig | None = None, progress: dict | N
             "relative": np.stack(np.unravel_index(st["full"][idx], st["shape"]), 1)}
 
 
-__all__ = ["plan_base", "gripper_progress", "reach_table", "KEY_STEPS", "CARRY_POSITION", "GOAL_NAMES"]
+__all__ = ["plan_base", "gripper_progress", "reach_table", "PlanWeights", "KEY_STEPS", "CARRY_POSITION", "GOAL_NAMES"]

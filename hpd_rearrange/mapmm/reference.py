@@ -13,6 +13,10 @@ as for a learned policy. Every step, per env:
    inflated occupancy map with the door leaf at its current angle, toward a carrot 0.5 m ahead.
 4. Drive: go-to-point (turn toward, then forward; reverse for short moves behind) when far, pose
    tracking (forward error, lateral error and heading) when near; limits ±0.2 m/s, ±1 rad/s.
+
+(That is `AStarReferencePolicy`, the first, reactive reference. `ReferencePolicy` tracks a plan of
+`planner.plan_base`, and `run_reference` plays each episode with the plan variants of
+`PLAN_VARIANTS` in turn until one completes: plan, verify, select.)
 """
 
 from __future__ import annotations
@@ -28,12 +32,22 @@ from .env import MapMMVecEnv
 from .geometry import quat_to_matrix
 from .motion import MotionGenerator
 from .occupancy import BASE_RADIUS, GRID_RES, rasterize_leaf, static_grid
-from .planner import KEY_STEPS, plan_base
+from .planner import KEY_STEPS, PlanWeights, plan_base
 from .spec import MapEpisode
 
 REACH = 0.7
 COARSE = 0.1  # m per A* cell
 MARGIN = 0.08  # clearance beyond the base radius the reference keeps
+# The plan variants `run_reference` tries, in this order, on an episode the previous ones did not
+# complete (each fixed a Task 2 miss of the first one, measured 2026-12-16: #93's sideways slide
+# into a box with `lateral` 3000, #57's arm sliding into another IK branch after the door with a
+# joint margin of 0.2 rad, #34 with both a stiff `lateral` and cheaper unreachable states).
+PLAN_VARIANTS = (
+    PlanWeights(),
+    PlanWeights(lateral=3000.0),
+    PlanWeights(joint_margin=0.2),
+    PlanWeights(lateral=3000.0, unreachable=30.0),
+)
 
 
 class _Plan:
@@ -288,9 +302,13 @@ class ReferencePolicy:
     REPLAN_ERROR = 0.1
     REPLAN_EVERY = 30
 
-    def __init__(self, env: MapMMVecEnv, replan: bool = False):
+    def __init__(self, env: MapMMVecEnv, replan: bool = False,
+                 weights: PlanWeights | dict[str, PlanWeights] | None = None):
         self.env = env
         self.replan = replan
+        # one PlanWeights for every episode, or per episode id (missing ids: the default)
+        self.weights = weights if isinstance(weights, dict) else {}
+        self.default_weights = weights if isinstance(weights, PlanWeights) else PlanWeights()
         self.idle = np.zeros(env.num_envs, dtype=bool)  # rows to leave alone (their command is 0)
         self._plans: dict[str, dict] = {}
         n = env.num_envs
@@ -300,12 +318,16 @@ class ReferencePolicy:
         self._last_replan = [-10**9] * n
         self.replans = 0
 
+    def weights_for(self, ep: MapEpisode) -> PlanWeights:
+        return self.weights.get(ep.episode_id, self.default_weights)
+
     def plan(self, ep: MapEpisode) -> dict:
-        p = self._plans.get(ep.episode_id)
+        w = self.weights_for(ep)
+        p = self._plans.get((ep.episode_id, w))
         if p is None:
             if len(self._plans) > 256:
                 self._plans.clear()
-            p = self._plans[ep.episode_id] = plan_base(ep, self.env.cfg)
+            p = self._plans[(ep.episode_id, w)] = plan_base(ep, self.env.cfg, weights=w)
         return p
 
     def act(self) -> torch.Tensor:
@@ -338,7 +360,8 @@ class ReferencePolicy:
             if (self.replan and t >= cfg.head_start_steps and not waiting[r] and k < T - KEY_STEPS
                     and t - self._last_replan[r] >= self.REPLAN_EVERY
                     and math.hypot(*(B[k, :2] - base[r, :2])) > self.REPLAN_ERROR):
-                new = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k)
+                new = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k,
+                                weights=self.weights_for(ep))
                 self._last_replan[r] = t
                 if new["first_move_ok"]:  # else the base could not follow the new plan either
                     p = self._row_plan[r] = new
@@ -381,12 +404,13 @@ def _lerp_pose(a, b, f):
 class _ReferenceOnEnv:
     """`evaluate.play_episodes`' policy interface for the reference, which reads its env's state."""
 
-    def __init__(self):
+    def __init__(self, weights: PlanWeights | dict[str, PlanWeights] | None = None):
         self.env, self.policy, self._started = None, None, None
+        self.weights = weights
 
     def __call__(self, obs, env: MapMMVecEnv) -> torch.Tensor:
         if env is not self.env:  # a new chunk of episodes: a new env
-            self.env, self.policy = env, ReferencePolicy(env)
+            self.env, self.policy = env, ReferencePolicy(env, weights=self.weights)
             self._started = np.zeros(env.num_envs, dtype=bool)
         # Each row plays one episode; a row back at t = 0 was auto-reset after it finished and
         # its commands are ignored, so it is not planned (or replanned) again.
@@ -397,15 +421,49 @@ class _ReferenceOnEnv:
 
 
 def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | None = None, progress: bool = False,
-                  trace_rows: tuple[int, ...] = ()) -> tuple[list[dict], dict]:
-    """Play every episode once with the reference; returns (episode records, traces by episode index).
+                  trace_rows: tuple[int, ...] = (), variants: tuple[PlanWeights, ...] = PLAN_VARIANTS
+                  ) -> tuple[list[dict], dict]:
+    """Play every episode with the reference; returns (episode records, traces by episode index).
 
-    Records: {"episode_id", "ik_failures", "base_collisions", "completed", "length", "return"}.
+    Plan, verify, select: the env is kinematic and deterministic, so the reference (privileged)
+    can check a plan by playing it. Every episode is played with `variants[0]`; an episode that
+    did not complete is played again from its start with the next variant, until one completes or
+    none is left. Its record is that of the first completing play (else of the first play).
+    Records: {"episode_id", "ik_failures", "base_collisions", "completed", "length", "return",
+    "plan_variant" (index into `variants` of the play the record is from), "plays" (how many
+    variants were played), and, when plan_variant > 0, "first_play" (the first play's failures and
+    completion: `single_plan_records` gives the one-plan reference's records)}; traces are those of
+    the recorded play.
     """
     from .draw import Trace
     from .evaluate import play_episodes
 
+    if not variants:
+        raise ValueError("run_reference: no plan variants")
     traces = {k: Trace() for k in trace_rows if 0 <= k < len(episodes)}
-    records = play_episodes(episodes, main_task, _ReferenceOnEnv(), num_envs=num_envs, progress=progress,
+    records = play_episodes(episodes, main_task, _ReferenceOnEnv(variants[0]), num_envs=num_envs, progress=progress,
                             desc=f"reference {main_task}", traces=traces)
+    for rec in records:
+        rec["plan_variant"], rec["plays"] = 0, 1
+    for v in range(1, len(variants)):
+        todo = [i for i, rec in enumerate(records) if not rec["completed"]]
+        if not todo:
+            break
+        tr = {j: Trace() for j, i in enumerate(todo) if i in traces}
+        again = play_episodes([episodes[i] for i in todo], main_task, _ReferenceOnEnv(variants[v]), num_envs=num_envs,
+                              progress=progress, desc=f"reference {main_task}, plan variant {v}", traces=tr)
+        for j, (i, rec) in enumerate(zip(todo, again, strict=True)):
+            plays = records[i]["plays"] + 1
+            if rec["completed"]:
+                first = records[i] if records[i]["plan_variant"] == 0 else records[i]["first_play"]
+                records[i] = {**rec, "plan_variant": v,
+                              "first_play": {k: first[k] for k in ("ik_failures", "base_collisions", "completed")}}
+                if j in tr:
+                    traces[i] = tr[j]
+            records[i]["plays"] = plays
     return records, traces
+
+
+def single_plan_records(records: list[dict]) -> list[dict]:
+    """The records the reference would have with its first plan variant alone (no selection)."""
+    return [{**r, **r["first_play"], "plan_variant": 0} if r.get("plan_variant", 0) else r for r in records]

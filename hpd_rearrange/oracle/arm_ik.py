@@ -13,13 +13,7 @@ import io
 import torch
 
 from ..envs.robot import ARM_DELTA, ARM_JOINTS, HEAD_TORSO_HOLD
-
-
-def _fetch_urdf() -> bytes:
-    from mani_skill import PACKAGE_ASSET_DIR
-
-    with open(f"{PACKAGE_ASSET_DIR}/robots/fetch/fetch.urdf", "rb") as f:
-        return f.read()
+from ..fetch_model import fetch_urdf_bytes
 
 
 class ArmIK:
@@ -28,7 +22,7 @@ class ArmIK:
 
         # pytorch_kinematics prints warnings about URDF tags it does not know; they are harmless.
         with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
-            self.chain = pk.build_serial_chain_from_urdf(_fetch_urdf(), end_link_name="gripper_link",
+            self.chain = pk.build_serial_chain_from_urdf(fetch_urdf_bytes(), end_link_name="gripper_link",
                                                          root_link_name="base_link")
         names = self.chain.get_joint_parameter_names()
         self._arm_cols = [names.index(j) for j in ARM_JOINTS]

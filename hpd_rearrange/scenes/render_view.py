@@ -12,6 +12,7 @@ import math
 import numpy as np
 import sapien
 
+from ..fetch_model import fetch_urdf_path
 from .builder import build_object, build_structure, yaw_quat
 from .objects import OBJECT_KINDS
 from .spec import SceneSpec
@@ -33,10 +34,6 @@ def look_at(eye, target) -> sapien.Pose:
     return sapien.Pose(m)
 
 
-def _fetch_urdf() -> str:
-    from mani_skill import PACKAGE_ASSET_DIR
-
-    return f"{PACKAGE_ASSET_DIR}/robots/fetch/fetch.urdf"
 
 
 # Fetch's rest configuration after the three virtual base joints (ManiSkill's "rest" keyframe).
@@ -60,7 +57,7 @@ def build_view_scene(spec: SceneSpec, episode=None) -> sapien.Scene:
         b.build_kinematic("goal_marker")
         loader = scene.create_urdf_loader()
         loader.fix_root_link = True
-        robot = loader.load(_fetch_urdf())
+        robot = loader.load(str(fetch_urdf_path()))
         x, y, yaw = episode.robot_start
         qpos = robot.get_qpos()
         qpos[:3] = [x, y, yaw]
