@@ -28,6 +28,27 @@ def test_ik_reaches_a_point_and_actions_are_bounded(planner):
     assert a.abs().max() <= 1.0
 
 
+def test_roll_joints_are_held_unless_freed(planner):
+    """Fetch's three roll joints are continuous; pytorch_kinematics reports (0, 0) for them. A solve
+    holds them where they are (near 0: at 0) unless the planner frees them (±π)."""
+    ik = planner.ik
+    assert ik.continuous.tolist() == [False, False, True, False, True, False, True]
+    assert torch.allclose(ik.upper[ik.continuous], torch.full((3,), np.pi))
+    q0 = torch.tensor([[0.0, -0.9, 0.02, 1.4, 0.5, 1.0, 0.0]])
+    lo, hi = ik.bounds(q0)
+    assert lo[0, 2] == hi[0, 2] == 0.0 and lo[0, 4] == hi[0, 4] == 0.5  # snapped to 0 / held at 0.5
+    assert lo[0, 1] == ik.lower[1] and hi[0, 3] == ik.upper[3]  # bounded joints keep their limits
+    flo, fhi = ik.bounds(q0, free_rolls=True)
+    assert torch.equal(flo[0], ik.lower) and torch.equal(fhi[0], ik.upper)
+    target = torch.tensor([0.45, 0.35, 1.1])
+    q_held, _ = planner.solve(target, q0, q0)
+    assert float(q_held[0, 2]) == 0.0 and float(q_held[0, 4]) == 0.5 and float(q_held[0, 6]) == 0.0
+    with planner.rolls_free():
+        q_free, res = planner.solve(target, q0, q0)
+    assert not planner.free_rolls  # the block restores the default
+    assert res < 0.005 and float((q_free[0, [2, 4, 6]] - q0[0, [2, 4, 6]]).abs().max()) > 0.01
+
+
 def test_collision_check_sees_a_box_in_the_arms_way(planner):
     q = torch.tensor([[0.0, -0.9, 0.0, 1.4, 0.0, 1.0, 0.0]])
     pts = planner.arm_points(q).numpy()
@@ -53,10 +74,11 @@ def test_scene_boxes_cover_walls_and_open_drawers():
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("split,index", [("easy", 0), ("hard", 2), ("easy", 22)])
+@pytest.mark.parametrize("split,index", [("easy", 0), ("hard", 2), ("easy", 22), ("easy", 34)])
 def test_oracle_solves_episodes_through_actions(split, index):
-    """easy_00000 (counter → drawer-cabinet top), hard_00002 (object inside a drawer) and easy_00022
-    (object on a lower shelf board, under the next board: the level pick)."""
+    """easy_00000 (counter → drawer-cabinet top), hard_00002 (object inside a drawer), easy_00022
+    (object on a lower shelf board, under the next board: the level pick) and easy_00034 (a box on a
+    shelf's top board, 1.3 m: reachable only with the roll joints free, the planner's fallback)."""
     from hpd_rearrange.envs import make_env
     from hpd_rearrange.oracle.certify import run_episode
     from hpd_rearrange.oracle.expert import OracleExpert

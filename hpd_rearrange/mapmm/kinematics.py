@@ -19,12 +19,11 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-import xml.etree.ElementTree as ET
 from functools import lru_cache
 
 import torch
 
-from ..fetch_model import fetch_urdf_bytes
+from ..fetch_model import arm_joint_limits, fetch_urdf_bytes
 from .geometry import matrix_to_quat, normalize, quat_conj, quat_log, quat_mul, rotation_error
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint",
@@ -43,8 +42,6 @@ ARM_SPHERES = (("shoulder_lift_link", 0.0, 0.08), ("upperarm_roll_link", 0.07, 0
                ("gripper_link", 0.03, 0.04))
 
 
-def _urdf_joint_types(urdf: bytes) -> dict[str, str]:
-    return {j.get("name"): j.get("type") for j in ET.fromstring(urdf).iter("joint")}
 
 
 class FetchArm:
@@ -63,12 +60,9 @@ class FetchArm:
         self._arm_cols = torch.tensor([names.index(j) for j in ARM_JOINTS])
         self._fixed = torch.zeros(len(names))
         self._fixed[names.index("torso_lift_joint")] = TORSO_HEIGHT
-        types = _urdf_joint_types(urdf)
         lim = torch.as_tensor(self.chain.get_joint_limits(), dtype=torch.float32)[:, self._arm_cols]
-        continuous = torch.tensor([types[j] == "continuous" for j in ARM_JOINTS])
+        self.lower, self.upper, continuous = arm_joint_limits(self.chain, ARM_JOINTS)
         self.continuous = continuous
-        self.lower = torch.where(continuous, torch.full((7,), -2 * math.pi), lim[0])
-        self.upper = torch.where(continuous, torch.full((7,), 2 * math.pi), lim[1])
         # Observation scale: half the range (π for the continuous joints).
         self.scale = torch.where(continuous, torch.full((7,), math.pi), (lim[1] - lim[0]) / 2)
         self.centre = torch.where(continuous, torch.zeros(7), (lim[1] + lim[0]) / 2)

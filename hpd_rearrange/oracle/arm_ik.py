@@ -2,18 +2,21 @@
 
 The chain runs from `base_link` to `gripper_link` (the env's gripper reference point). The torso
 is held at its fixed working height; the seven arm joints are solved by damped least squares on
-the positional Jacobian, batched over environments, clamped to the URDF joint limits.
+the positional Jacobian, batched over environments, clamped to the URDF joint limits (the continuous roll joints to ±π).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import math
 
 import torch
 
 from ..envs.robot import ARM_DELTA, ARM_JOINTS, HEAD_TORSO_HOLD
-from ..fetch_model import fetch_urdf_bytes
+from ..fetch_model import arm_joint_limits, fetch_urdf_bytes
+
+ROLL_SNAP = 0.05  # rad: a roll joint this close to 0 is held at 0
 
 
 class ArmIK:
@@ -28,10 +31,22 @@ class ArmIK:
         self._arm_cols = [names.index(j) for j in ARM_JOINTS]
         self._fixed = torch.zeros(len(names))
         self._fixed[names.index("torso_lift_joint")] = HEAD_TORSO_HOLD["torso_lift_joint"]
-        lim = torch.as_tensor(self.chain.get_joint_limits(), dtype=torch.float32)  # (2, dof)
-        self.lower = lim[0, self._arm_cols]
-        self.upper = lim[1, self._arm_cols]
+        # The three roll joints are continuous: ±π (any angle), not the (0, 0) pytorch_kinematics reports.
+        self.lower, self.upper, self.continuous = arm_joint_limits(self.chain, ARM_JOINTS, continuous_range=math.pi)
         self.damping = damping
+
+    def bounds(self, q_start: torch.Tensor, free_rolls: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joint bounds (N, 7) for a solve from `q_start` (N, 7). By default the roll joints are held
+        where they are (snapped to 0 within ROLL_SNAP: the PD-tracked arm leaves them near their
+        nominal 0), so the arm moves like a 4-DoF one and every path stays close to the postures the
+        expert was certified with; `free_rolls` frees them (±π), the fallback for a reach the
+        held rolls cannot make (objects on a high shelf board)."""
+        n = q_start.shape[0]
+        lo, hi = self.lower.expand(n, -1), self.upper.expand(n, -1)
+        if free_rolls:
+            return lo, hi
+        held = torch.where(q_start.abs() < ROLL_SNAP, torch.zeros_like(q_start), q_start)
+        return torch.where(self.continuous, held, lo), torch.where(self.continuous, held, hi)
 
     def _full(self, q_arm: torch.Tensor) -> torch.Tensor:
         q = self._fixed.expand(q_arm.shape[0], -1).clone()
@@ -42,9 +57,11 @@ class ArmIK:
         """Gripper position in the base frame, (N, 3)."""
         return self.chain.forward_kinematics(self._full(q_arm)).get_matrix()[:, :3, 3]
 
-    def solve(self, target: torch.Tensor, q_arm: torch.Tensor, iters: int = 60, tol: float = 0.005):
+    def solve(self, target: torch.Tensor, q_arm: torch.Tensor, iters: int = 60, tol: float = 0.005,
+              free_rolls: bool = False):
         """Arm joints reaching `target` (base frame, (N, 3)) from `q_arm`; returns (q, residual)."""
         q = q_arm.clone().float()
+        lower, upper = self.bounds(q, free_rolls)
         lam2 = self.damping ** 2
         for _ in range(iters):
             full = self._full(q)
@@ -54,7 +71,7 @@ class ArmIK:
             jac = self.chain.jacobian(full)[:, :3, self._arm_cols]  # (N, 3, 7)
             jjt = jac @ jac.transpose(1, 2) + lam2 * torch.eye(3)
             dq = (jac.transpose(1, 2) @ torch.linalg.solve(jjt, err[..., None]))[..., 0]
-            q = torch.clamp(q + dq.clamp(-0.3, 0.3), self.lower, self.upper)
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3), lower, upper)
         err = target - self.forward(q)
         return q, err.norm(dim=-1)
 

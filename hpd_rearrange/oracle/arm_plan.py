@@ -11,6 +11,7 @@ forearm above table tops.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -72,6 +73,7 @@ def scene_boxes(spec: SceneSpec, open_links: dict | None = None) -> np.ndarray:
 class ArmPlanner:
     def __init__(self, ik: ArmIK | None = None):
         self.ik = ik or ArmIK()
+        self.free_rolls = False  # solves hold the roll joints (ArmIK.bounds) unless a fallback frees them
 
     # -- kinematics ----------------------------------------------------------------------------
     def arm_points(self, q: torch.Tensor) -> torch.Tensor:
@@ -141,6 +143,7 @@ class ArmPlanner:
                                         wrist)
         ik = self.ik
         q = q.clone().float()
+        lower, upper = ik.bounds(q, self.free_rolls)
         lam2 = ik.damping ** 2
         for it in range(iters):
             full = ik._full(q)
@@ -155,13 +158,14 @@ class ArmPlanner:
             if q_nominal is not None and it < null_iters:
                 null = torch.eye(7) - jinv @ jac
                 dq = dq + (null @ (null_gain * (q_nominal - q))[..., None])[..., 0]
-            q = torch.clamp(q + dq.clamp(-0.3, 0.3), ik.lower, ik.upper)
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3), lower, upper)
         res = float(torch.linalg.norm(target - ik.forward(q)[0]))
         return q, res
 
     def _solve_avoiding(self, target, q, q_nominal, iters, tol, null_gain, null_iters, base_pose, boxes, wrist=None):
         ik = self.ik
         q = q.clone().float()
+        lower, upper = ik.bounds(q, self.free_rolls)
         x, y, yaw = base_pose
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -193,9 +197,18 @@ class ArmPlanner:
             dq = torch.linalg.solve(a.T @ a + lam2 * torch.eye(7), a.T @ b)
             if q_nominal is not None and it < null_iters:
                 dq = dq + 0.3 * null_gain * (q_nominal[0] - q[0])
-            q = torch.clamp(q + dq.clamp(-0.3, 0.3)[None], ik.lower, ik.upper)
+            q = torch.clamp(q + dq.clamp(-0.3, 0.3)[None], lower, upper)
         res = float(torch.linalg.norm(target - ik.forward(q)[0]))
         return q, res
+
+    @contextlib.contextmanager
+    def rolls_free(self, free: bool = True):
+        """Solves inside the block may turn the roll joints (see ArmIK.bounds)."""
+        before, self.free_rolls = self.free_rolls, free
+        try:
+            yield
+        finally:
+            self.free_rolls = before
 
     # -- collision ------------------------------------------------------------------------------
     @staticmethod

@@ -55,8 +55,8 @@ def expert_digest() -> str:
     """A digest of the expert's source: partial results of another version are not resumed."""
     here = Path(__file__).parent
     h = hashlib.sha256()
-    for name in ("expert.py", "arm_plan.py", "arm_ik.py"):
-        h.update((here / name).read_bytes())
+    for path in (here / "expert.py", here / "arm_plan.py", here / "arm_ik.py", here.parent / "fetch_model.py"):
+        h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
 

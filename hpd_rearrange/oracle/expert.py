@@ -336,24 +336,40 @@ class OracleExpert:
         horiz = target.clone()
         horiz[2] = 0.0
         d = horiz / max(float(torch.linalg.norm(horiz)), 1e-6)
-        self._level_entry = None
         if level:
             target = target - standoff * d
-            entry, inner, hits, res = self.planner.level_path(self._arm_q(), target - LEVEL_ENTRY * d, target,
-                                                              self._base(), self._boxes())
-            if hits == 0 and res < 0.03:
-                self._last_path, self._level_entry = entry + inner, entry
-                yield from self._arm_follow(entry + inner, grasp, tol=0.02, max_steps=20)
-                return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
+        self._level_entry = None
+        kind, path, entry = self._plan_reach(target, d, approach, level)
+        self._last_path = path
+        if kind == "level":
+            self._level_entry = entry
+            yield from self._arm_follow(path, grasp, tol=0.02, max_steps=20)
+        else:
+            yield from self._arm_follow(path, grasp)
+        return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
+
+    def _plan_reach(self, target, d, approach: float, level: bool):
+        """The arm path of `_reach`: a level entry (if asked), else the best of three approaches.
+        Planned with the roll joints held first (the expert's certified postures); only if neither
+        succeeds, planned again with them free (ArmIK.bounds), e.g. for a high shelf board.
+        Returns ("level" | "path", waypoints, level entry waypoints or None)."""
         lift = torch.tensor([0.0, 0.0, 1.0])
         options = [[target - approach * d + 0.06 * lift, target],
                    [target - approach * d + 0.16 * lift, target],
                    [target + 0.18 * lift, target]]
-        path, hits, res = self.planner.best_path(self._arm_q(), options, self._base(), self._boxes(),
-                                                 [self.ready_q, self.ready_q * 0.5])
-        self._last_path = path
-        yield from self._arm_follow(path, grasp)
-        return float(torch.linalg.norm(self._tcp_base() - target)) < 0.06
+        q0, base, boxes = self._arm_q(), self._base(), self._boxes()
+        first = None
+        for free in (False, True):
+            with self.planner.rolls_free(free):
+                if level:
+                    entry, inner, hits, res = self.planner.level_path(q0, target - LEVEL_ENTRY * d, target, base, boxes)
+                    if hits == 0 and res < 0.03:
+                        return "level", entry + inner, entry
+                path, hits, res = self.planner.best_path(q0, options, base, boxes, [self.ready_q, self.ready_q * 0.5])
+            if hits == 0 and res <= 0.03:
+                return "path", path, None
+            first = first or path
+        return "path", first, None
 
     def _reach_closer(self, point_world, grasp: float, tol: float, measure=None, tries: int = 3, level=False,
                       standoff: float = 0.0):
