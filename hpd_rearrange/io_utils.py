@@ -24,6 +24,14 @@ def data_root() -> Path:
     return Path(env) if env else Path(__file__).resolve().parents[1]
 
 
+def data_relative(path: Path | str) -> str:
+    """`path` relative to `data_root()` when inside it (how committed records name shipped files)."""
+    try:
+        return str(Path(path).resolve().relative_to(data_root().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def atomic_write_bytes(path: Path | str, data: bytes) -> None:
     """Write to a temporary file in the same folder, fsync, then rename over `path`.
 

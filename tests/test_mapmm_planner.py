@@ -157,7 +157,7 @@ def test_replanning_is_opt_in_and_idle_rows_are_not_planned():
     pol = ReferencePolicy(env)
     pol.idle[1] = True
     act = pol.act()
-    assert float(act[1].abs().sum()) == 0.0 and {key[0] for key in pol._plans} == {ep.episode_id}
+    assert float(act[1].abs().sum()) == 0.0 and set(pol._plans) == {ep.episode_id}
 
 
 def _sideways(p: dict) -> float:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..episodes.store import load_episodes, split_path
-from ..io_utils import atomic_write_text, data_root
+from ..io_utils import atomic_write_text, data_relative, data_root
 
 EVAL_SPLITS = ("easy", "hard")  # the leaderboard's splits, in table order
 PINS_FORMAT = "hpd_rearrange.split_pins"
@@ -69,13 +69,6 @@ def read_pins(path: Path | None = None) -> dict[str, dict]:
     return data["splits"]
 
 
-def _relative(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(data_root().resolve()))
-    except ValueError:
-        return str(path)
-
-
 def check_split(name: str, pins: dict[str, dict] | None = None) -> SplitInfo:
     """Hash the split's file, compare it with its pin, load it (scene hashes checked)."""
     if name not in EVAL_SPLITS:
@@ -95,7 +88,7 @@ def check_split(name: str, pins: dict[str, dict] | None = None) -> SplitInfo:
                              "`python -m hpd_rearrange.eval --pin-splits` (published results then become stale)")
     ds = load_episodes(path)  # SpecError naming the episode when a scene does not match its hash
     n_hard = sum(e.difficulty == "hard" for e in ds.episodes)
-    return SplitInfo(name, _relative(path), digest, len(ds.episodes), len(ds.episodes) - n_hard, n_hard)
+    return SplitInfo(name, data_relative(path), digest, len(ds.episodes), len(ds.episodes) - n_hard, n_hard)
 
 
 def pin_splits(names: tuple[str, ...] = EVAL_SPLITS) -> dict[str, dict]:
@@ -104,6 +97,6 @@ def pin_splits(names: tuple[str, ...] = EVAL_SPLITS) -> dict[str, dict]:
     for name in names:
         path = split_path(name)
         ds = load_episodes(path)
-        splits[name] = {"file": _relative(path), "sha256": file_sha256(path), "episodes": len(ds.episodes)}
+        splits[name] = {"file": data_relative(path), "sha256": file_sha256(path), "episodes": len(ds.episodes)}
     atomic_write_text(pins_path(), json.dumps({"format": PINS_FORMAT, "splits": splits}, indent=1) + "\n")
     return splits

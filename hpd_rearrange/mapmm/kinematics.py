@@ -42,8 +42,6 @@ ARM_SPHERES = (("shoulder_lift_link", 0.0, 0.08), ("upperarm_roll_link", 0.07, 0
                ("gripper_link", 0.03, 0.04))
 
 
-
-
 class FetchArm:
     """Batched FK / IK of Fetch's 7-DoF arm in the base frame (float32, CPU)."""
 
@@ -60,12 +58,11 @@ class FetchArm:
         self._arm_cols = torch.tensor([names.index(j) for j in ARM_JOINTS])
         self._fixed = torch.zeros(len(names))
         self._fixed[names.index("torso_lift_joint")] = TORSO_HEIGHT
-        lim = torch.as_tensor(self.chain.get_joint_limits(), dtype=torch.float32)[:, self._arm_cols]
         self.lower, self.upper, continuous = arm_joint_limits(self.chain, ARM_JOINTS)
         self.continuous = continuous
         # Observation scale: half the range (π for the continuous joints).
-        self.scale = torch.where(continuous, torch.full((7,), math.pi), (lim[1] - lim[0]) / 2)
-        self.centre = torch.where(continuous, torch.zeros(7), (lim[1] + lim[0]) / 2)
+        self.scale = torch.where(continuous, torch.full((7,), math.pi), (self.upper - self.lower) / 2)
+        self.centre = torch.where(continuous, torch.zeros(7), (self.upper + self.lower) / 2)
         self.damping = damping
         self.rot_weight = rot_weight
         self._sphere_links = sorted({s[0] for s in ARM_SPHERES})

@@ -302,13 +302,10 @@ class ReferencePolicy:
     REPLAN_ERROR = 0.1
     REPLAN_EVERY = 30
 
-    def __init__(self, env: MapMMVecEnv, replan: bool = False,
-                 weights: PlanWeights | dict[str, PlanWeights] | None = None):
+    def __init__(self, env: MapMMVecEnv, replan: bool = False, weights: PlanWeights | None = None):
         self.env = env
         self.replan = replan
-        # one PlanWeights for every episode, or per episode id (missing ids: the default)
-        self.weights = weights if isinstance(weights, dict) else {}
-        self.default_weights = weights if isinstance(weights, PlanWeights) else PlanWeights()
+        self.weights = weights or PlanWeights()  # the plan's cost weights, for every episode
         self.idle = np.zeros(env.num_envs, dtype=bool)  # rows to leave alone (their command is 0)
         self._plans: dict[str, dict] = {}
         n = env.num_envs
@@ -318,16 +315,12 @@ class ReferencePolicy:
         self._last_replan = [-10**9] * n
         self.replans = 0
 
-    def weights_for(self, ep: MapEpisode) -> PlanWeights:
-        return self.weights.get(ep.episode_id, self.default_weights)
-
     def plan(self, ep: MapEpisode) -> dict:
-        w = self.weights_for(ep)
-        p = self._plans.get((ep.episode_id, w))
+        p = self._plans.get(ep.episode_id)
         if p is None:
             if len(self._plans) > 256:
                 self._plans.clear()
-            p = self._plans[(ep.episode_id, w)] = plan_base(ep, self.env.cfg, weights=w)
+            p = self._plans[ep.episode_id] = plan_base(ep, self.env.cfg, weights=self.weights)
         return p
 
     def act(self) -> torch.Tensor:
@@ -361,7 +354,7 @@ class ReferencePolicy:
                     and t - self._last_replan[r] >= self.REPLAN_EVERY
                     and math.hypot(*(B[k, :2] - base[r, :2])) > self.REPLAN_ERROR):
                 new = plan_base(ep, cfg, progress=p["progress"], start=tuple(base[r]), from_step=k,
-                                weights=self.weights_for(ep))
+                                weights=self.weights)
                 self._last_replan[r] = t
                 if new["first_move_ok"]:  # else the base could not follow the new plan either
                     p = self._row_plan[r] = new
@@ -404,7 +397,7 @@ def _lerp_pose(a, b, f):
 class _ReferenceOnEnv:
     """`evaluate.play_episodes`' policy interface for the reference, which reads its env's state."""
 
-    def __init__(self, weights: PlanWeights | dict[str, PlanWeights] | None = None):
+    def __init__(self, weights: PlanWeights | None = None):
         self.env, self.policy, self._started = None, None, None
         self.weights = weights
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..io_utils import atomic_write_text
+from ..io_utils import atomic_write_text, data_relative
 
 DEFAULT_OUT = Path("eval/certification")
 
@@ -49,15 +49,6 @@ def run_episode(env, expert, index: int, seed: int = 0) -> dict:
         "stages": {k: bool(info[k]) for k in ("reached_object", "opened", "picked", "reached_goal", "placed")},
         "base_collisions": int(info["base_collisions"]), "arm_collisions": int(info["arm_collisions"]),
     }
-
-
-def _shown(path) -> str:
-    """`path` relative to the working directory when inside it (results are committed files)."""
-    p = Path(path).resolve()
-    try:
-        return str(p.relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def expert_digest() -> str:
@@ -143,7 +134,7 @@ def certify(split: str, out_dir: Path = DEFAULT_OUT, workers: int = 2, limit: in
     results = [done[k] for k in indices]
     solved = [r for r in results if r["solved"]]
     summary = {
-        "split": name, "source": _shown(path), "episodes": len(results), "solved": len(solved),
+        "split": name, "source": data_relative(path), "episodes": len(results), "solved": len(solved),
         "rate": round(len(solved) / max(len(results), 1), 4),
         "mean_steps_solved": round(sum(r["steps"] for r in solved) / max(len(solved), 1), 1),
         "failures": dict(Counter(r["failure"] for r in results if not r["solved"]).most_common()),

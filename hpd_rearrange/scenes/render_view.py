@@ -34,8 +34,6 @@ def look_at(eye, target) -> sapien.Pose:
     return sapien.Pose(m)
 
 
-
-
 # Fetch's rest configuration after the three virtual base joints (ManiSkill's "rest" keyframe).
 FETCH_REST_QPOS = [0.386, 0, -0.370, 0.562, -1.032, 0.695, 0.955, -0.1, 2.077, 0, 0.015, 0.015]
 
