@@ -37,9 +37,11 @@ def test_bc_fits_the_demo_and_acts_like_the_expert(tmp_path):
     from hpd_rearrange.envs.gym_env import observation_space
 
     policy = load_acting_policy(run / "checkpoints" / "last.pt", observation_space("state", 128), task="pick")
+    from hpd_rearrange.train.demo_data import Trajectory, relabel_grasp
+
     with h5py.File(SAMPLE / "chunk_00000.h5") as f:
         obs = {k: f[f"traj_0/obs/{k}"][:] for k in f["traj_0/obs"]}
-        actions = f["traj_0/actions"][:]
+        actions = relabel_grasp(Trajectory(obs, f["traj_0/actions"][:], 0, "sample"), "hindsight").actions
     policy.reset()
     acted = np.stack([policy.act({k: v[t] for k, v in obs.items()}) for t in range(40)])
     err_trained = np.abs(acted - actions[:40]).mean()
@@ -106,3 +108,33 @@ def test_bc_loss_dimension_weights():
         torch.testing.assert_close(grasp_only + rest, base)
     with pytest.raises(ValueError, match="dim_weights"):
         bc_loss(policy, w, "mse", [1.0] * 3)
+
+
+def _grasp_trajectory():
+    """Eight steps: the gripper closes in on the target (0.30 → 0.05 m), the expert grasps on step 4
+    and holds; a handle-like second grasp far from the target's start at steps 6-7 after a release."""
+    dist = np.array([0.30, 0.20, 0.14, 0.10, 0.05, 0.05, 0.40, 0.40, 0.40])
+    held = np.array([0, 0, 0, 0, 0, 1, 0, 0, 1], np.float32)  # after step t: held[t + 1]
+    obs = {"is_holding": held[:, None], "obj_start": np.concatenate([np.zeros((9, 3)), dist[:, None],
+                                                                     np.zeros((9, 2))], 1).astype(np.float32)}
+    actions = np.zeros((8, 10), np.float32)
+    actions[4, 9], actions[5, 9], actions[7, 9] = 1.0, -1.0, 1.0
+    from hpd_rearrange.train.demo_data import Trajectory
+
+    return Trajectory(obs, actions, 2, "synthetic")
+
+
+def test_grasp_labels_latch_the_held_state_and_widen_the_grasp_in_hindsight():
+    from hpd_rearrange.train.demo_data import relabel_grasp
+
+    traj = _grasp_trajectory()
+    assert relabel_grasp(traj, "expert") is traj
+    latched = relabel_grasp(traj, "latched").actions[:, 9]
+    np.testing.assert_array_equal(latched, [-1, -1, -1, -1, 1, -1, -1, 1])
+    hind = relabel_grasp(traj, "hindsight").actions[:, 9]
+    # steps 3 (0.10 m) and 4 lie within 0.12 m before the grasp; step 2 (0.14 m) does not; the
+    # second grasp happens 0.40 m from the target's start, so only its latched label counts
+    np.testing.assert_array_equal(hind, [-1, -1, -1, 1, 1, -1, -1, 1])
+    np.testing.assert_array_equal(relabel_grasp(traj, "hindsight").actions[:, :9], traj.actions[:, :9])
+    with pytest.raises(ValueError, match="bc.grasp_labels"):
+        relabel_grasp(traj, "sticky")

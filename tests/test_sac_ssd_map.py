@@ -196,6 +196,16 @@ def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
                        "--checkpoint", str(run / "checkpoints" / "last.pt")]) == 0
     assert (tmp_path / "draw" / "task1-s1001-000000_map.png").stat().st_size > 5000
 
+    # End-to-End (joint actions, 9-D): scored in its own action interface, the protocol unchanged
+    e2e = tmp_path / "e2e"
+    assert train_main([*MAPMM_TINY, f"log.run_dir={e2e}", "total_steps=32", "mapmm.action_mode=joint"]) == 0
+    from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+
+    assert CheckpointPolicy(e2e / "checkpoints" / "last.pt").env_overrides["action_mode"] == "joint"
+    assert eval_main(["mapmm", "--task", "task1", "--checkpoint", str(e2e / "checkpoints" / "last.pt"),
+                      "--num", "1", "--out-dir", str(tmp_path / "e2e_eval")]) == 0
+    assert len(json.loads((tmp_path / "e2e_eval" / "task1.json").read_text())["runs"][0]["episodes"]) == 1
+
     # a checkpoint with another map encoder, and a foreign (rearrangement) checkpoint: one error line
     capsys.readouterr()
     other = tmp_path / "other"

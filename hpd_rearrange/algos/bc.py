@@ -22,6 +22,10 @@ class BCConfig:
     batch_sequences: int = 16
     lr: float = 3e-4
     loss: str = "nll"  # "nll" | "mse"
+    # The grasp dimension's targets (`train/demo_data.relabel_grasp`): the expert's own commands,
+    # the held state it keeps (latched), or latched plus the steps where a grasp would also have
+    # attached the target (hindsight).
+    grasp_labels: str = "hindsight"
     # Per action dimension loss weights (None: all 1). The expert's grasp command is +1 for a
     # few steps of each demo and 0 otherwise, so its errors are rare; a larger weight on the grasp
     # dimension (the last) makes them count.
@@ -36,6 +40,8 @@ class BCConfig:
             raise ValueError(f"bc.loss: expected nll or mse, got {self.loss!r}")
         if self.seq_len < 1 or self.batch_sequences < 1 or self.log_interval < 1:
             raise ValueError("bc.seq_len, bc.batch_sequences and bc.log_interval must be >= 1")
+        if self.grasp_labels not in ("expert", "latched", "hindsight"):
+            raise ValueError(f"bc.grasp_labels: expected expert, latched or hindsight, got {self.grasp_labels!r}")
         if self.dim_weights is not None and any(not w >= 0 for w in self.dim_weights):
             raise ValueError(f"bc.dim_weights: must be >= 0, got {self.dim_weights}")
         if not 0.0 <= self.val_fraction < 1.0:

@@ -10,7 +10,9 @@ main task's id (`--stochastic` samples instead). The env and a deterministic pol
 deterministic, so the spread of a Table I cell comes from training seeds: pass one checkpoint
 per seed and the cell is mean ± std over them (population std, as `metrics.summarize_runs`).
 Checkpoints load with `weights_only=True` and are checked against the env's observation layout
-before any weight is read.
+before any weight is read. The env is the evaluation protocol's (speeds, IK, head start, rewards at
+their defaults) except for the action interface a checkpoint was trained with (`ACTION_FIELDS`:
+End-to-End's joint actions), which a policy names in its `env_overrides`.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from .env import MapMMVecEnv
 from .spec import MapEpisode
 
 Policy = Callable[[dict[str, torch.Tensor], MapMMVecEnv], torch.Tensor]
+# The MapMMConfig fields that are the policy's interface rather than the evaluation protocol.
+ACTION_FIELDS = ("action_mode", "joint_speed")
 
 
 class CheckpointPolicy:
@@ -33,10 +37,12 @@ class CheckpointPolicy:
     def __init__(self, path: str | Path, stochastic: bool = False, seed: int = 0):
         from ..train.checkpoint import describe, load_checkpoint, load_sac_actor
 
-        probe = MapMMVecEnv(MapMMConfig(tasks={"main": 1}))
         self.path = Path(path)
         ckpt = load_checkpoint(self.path)
-        self.actor, self.layout = load_sac_actor(self.path, probe.single_observation_space, 2, ckpt)
+        trained = ckpt.get("config", {}).get("mapmm", {}) if isinstance(ckpt.get("config"), dict) else {}
+        self.env_overrides = {k: trained[k] for k in ACTION_FIELDS if k in trained}
+        probe = MapMMVecEnv(MapMMConfig(tasks={"main": 1}, **self.env_overrides))
+        self.actor, self.layout = load_sac_actor(self.path, probe.single_observation_space, probe.action_dim, ckpt)
         self.info = describe(self.path, ckpt)
         self.stochastic = stochastic
         self.generator = torch.Generator().manual_seed(seed)
@@ -64,15 +70,20 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
         from tqdm import tqdm
 
         bar = tqdm(total=len(episodes), desc=desc, dynamic_ncols=True)
+    overrides = dict(getattr(policy, "env_overrides", {}))
+    if set(overrides) - set(ACTION_FIELDS):
+        raise ValueError(f"policy env_overrides {sorted(set(overrides) - set(ACTION_FIELDS))}: only {ACTION_FIELDS} "
+                         "may differ from the evaluation env")
     for start in range(0, len(episodes), num_envs):
         chunk = list(episodes[start:start + num_envs])
-        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}), episodes=chunk)
+        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}, **overrides), episodes=chunk)
         obs = env.reset(seed=0)
         live = torch.ones(len(chunk), dtype=torch.bool)
         while live.any():
             action = policy(obs, env)
-            if action.shape != (len(chunk), 2):
-                raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected {(len(chunk), 2)}")
+            if action.shape != (len(chunk), env.action_dim):
+                raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected "
+                                 f"{(len(chunk), env.action_dim)}")
             for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
                 if tr is not None and live[r]:
                     tr.base.append(env.base[r].tolist())

@@ -19,7 +19,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from ..contract import TASK_NAMES
+from ..contract import GRASP_DIM, TASK_NAMES
+
+GRASP_LABELS = ("expert", "latched", "hindsight")
+# A grasp attaches what lies within the magic grasp's 0.15 m radius (`envs/grasp.py`); the
+# hindsight labels use a smaller radius so that a cloned early grasp still lands inside it.
+HINDSIGHT_RADIUS = 0.12
 
 
 @dataclass
@@ -75,6 +80,39 @@ def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim
     if not trajs:
         raise ValueError(f"bc.demos: no trajectories in {[str(f) for f in folders]}")
     return trajs
+
+
+def relabel_grasp(traj: Trajectory, mode: str, radius: float = HINDSIGHT_RADIUS) -> Trajectory:
+    """The grasp dimension's targets for cloning (`bc.grasp_labels`).
+
+    The expert commands the grasp on the one step it closes and 0 ("no change") otherwise, so a
+    cloned policy must hit the +0.5 threshold on one step in ~200 (measured: it never did).
+    - `expert`: the recorded commands unchanged.
+    - `latched`: +1 on every step after which the gripper holds something (object or handle),
+      −1 on every other step: the state the expert keeps, which the env's hysteresis turns into
+      the same grasps and releases.
+    - `hindsight`: `latched`, and the steps just before the expert grasps the target at its start
+      position on which the gripper was already within `radius` of it are +1 too: a grasp there
+      would have attached the object as well, so the label need not fall on one exact step.
+    """
+    if mode == "expert":
+        return traj
+    if mode not in GRASP_LABELS:
+        raise ValueError(f"bc.grasp_labels: expected one of {GRASP_LABELS}, got {mode!r}")
+    held = traj.obs["is_holding"][:, 0] > 0.5
+    labels = np.where(held[1:], 1.0, -1.0).astype(np.float32)
+    if mode == "hindsight":
+        dist = np.linalg.norm(traj.obs["obj_start"][:, 3:6], axis=1)  # target start in the gripper frame
+        for onset in np.nonzero(held[1:] & ~held[:-1])[0]:
+            if dist[onset] >= radius:
+                continue  # a handle, or the object after it moved: only the latched label
+            t = onset - 1
+            while t >= 0 and not held[t] and dist[t] < radius:
+                labels[t] = 1.0
+                t -= 1
+    actions = traj.actions.copy()
+    actions[:, GRASP_DIM] = labels
+    return Trajectory(traj.obs, actions, traj.task_id, traj.source)
 
 
 @dataclass
