@@ -10,12 +10,11 @@ rows:
   - id: oracle
     name: Oracle expert (privileged state)
     policy: oracle
-    seeds: 1
-    note: scripted expert (A* base path, IK arm, magic grasp); 1 seed (17 min on 2 quiet CPU cores). Re-run on
-      2026-12-16 after the env refactor (seeded resets now rebuild the scene) - every outcome equals
-      eval/certification/; 42 of the 300 episodes took a different number of steps (22 by at most 5, at most 284),
-      the CPU physics not being bit-for-bit across processes. The run before it had two swapped outcomes (hard 99,
-      hard 118)
+    seeds: 3
+    note: scripted expert (A* base path, IK arm with the roll-joint fallback, level shelf pick, magic grasp), the
+      expert of eval/certification/ (digest bde807313252a023); 3 seeds, 1 worker on the 2-core machine shared with
+      two map-based trainings. The seed changes no start state (the episode fixes it) and the expert samples
+      nothing, so the seeds differ only where the CPU physics is not bit-for-bit across processes
   - id: random
     name: Random policy
     policy: random

@@ -90,3 +90,39 @@ def test_demos_record_new_chunks_until_enough_successes(tmp_path):
     with h5py.File(out / "chunk_00001.h5") as f, h5py.File(SAMPLE / "chunk_00000.h5") as g:
         np.testing.assert_allclose(f["traj_0/actions"][:], g["traj_0/actions"][:], atol=1e-6)  # deterministic
     assert not list(out.glob(".chunk_*"))
+
+
+def test_expert_takeover_records_which_steps_are_the_experts(tmp_path):
+    """DAgger-style data: a (barely trained) BC learner acts first, the expert finishes from there;
+    `expert_steps` marks the expert's actions and cloning masks the learner's."""
+    from hpd_rearrange.config import load_config
+    from hpd_rearrange.envs.gym_env import observation_space
+    from hpd_rearrange.oracle.demos import record_chunk
+    from hpd_rearrange.train import TrainConfig, train
+    from hpd_rearrange.train.demo_data import DemoWindows, load_demos
+
+    run = tmp_path / "bc"
+    train(load_config(TrainConfig, None, ["algo=bc", f"bc.demos=[{SAMPLE}]", "bc.seq_len=16", "bc.batch_sequences=4",
+                                          "bc.val_fraction=0.0", "policy.hidden_size=16", "policy.num_layers=1",
+                                          "policy.state_mlp=[16]", "log.progress=false", "log.tensorboard=false",
+                                          "total_steps=640", f"log.run_dir={run}"]))
+    with pytest.raises(ValueError, match="--learner: .*no such checkpoint"):
+        DemoConfig(task="pick", learner=str(tmp_path / "missing.pt"))
+    out = tmp_path / "takeover"
+    out.mkdir()
+    cfg = DemoConfig(task="pick", chunk=1, out=str(out), learner=str(run / "checkpoints" / "last.pt"), takeover_max=4)
+    record_chunk(cfg, 1)  # attempt 1: the sample demo's start state, which the expert solves
+    attempt = json.loads((out / "chunk_00001.json").read_text())["hpd_rearrange"]["attempts"][0]
+    k = attempt["takeover"]
+    assert 0 <= k <= 4 and attempt["success"], attempt
+    with h5py.File(out / "chunk_00001.h5") as f:
+        steps = f["traj_0/expert_steps"][:]
+    assert steps.dtype == bool and not steps[:k].any() and steps[k:].all()
+    # the same settings resume; another learner is refused
+    assert existing_chunks(out, cfg).keys() == {1}
+    with pytest.raises(ValueError, match="learner"):
+        existing_chunks(out, DemoConfig(task="pick", chunk=1, out=str(out)))
+    (traj,) = load_demos([out], observation_space("state", 128), 10)
+    np.testing.assert_array_equal(traj.labelled, steps.astype(np.float32))
+    w = DemoWindows([traj], seq_len=8).window(np.array([[0, 0]]))
+    np.testing.assert_array_equal(w.mask[:, 0].numpy(), steps[:8].astype(np.float32))

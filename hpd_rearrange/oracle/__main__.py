@@ -4,9 +4,10 @@
       Run the expert on every episode of a split (eval/certification/<split>.json) or of an
       episode file (<out>/<file name without .json.gz>.json), e.g. freshly generated episodes.
   demos --split train --task {main,navigate,pick,place,open} --num N --obs-mode {state,depth} --out DIR
-        [--workers K] [--seed S] [--chunk C] [--waypoint-obs]
+        [--workers K] [--seed S] [--chunk C] [--waypoint-obs] [--learner CKPT [--takeover-max K]]
       Successful expert rollouts in ManiSkill's trajectory format (see oracle/demos.py);
-      resumable: run it again to continue.
+      resumable: run it again to continue. --learner: a trained checkpoint acts for the first
+      U{0..K} steps of each attempt and the expert takes over from there (DAgger-style data).
   stats DIR
       Demos, attempts, the expert's success rate, steps and generation time of a demo folder.
 
@@ -47,6 +48,9 @@ def main(argv=None) -> int:
     d.add_argument("--seed", type=non_negative_int, default=0)
     d.add_argument("--chunk", type=positive_int, default=10)
     d.add_argument("--waypoint-obs", action="store_true", help="also record the privileged waypoint observation")
+    d.add_argument("--learner", metavar="CKPT", default=None,
+                   help="a checkpoint that acts first; the expert takes over after U{0..--takeover-max} steps")
+    d.add_argument("--takeover-max", type=non_negative_int, default=100)
     d.add_argument("--no-progress", action="store_true")
     st = sub.add_parser("stats", help="summarise a demo folder")
     st.add_argument("dir")
@@ -56,7 +60,8 @@ def main(argv=None) -> int:
             from .demos import DemoConfig, generate_demos
 
             cfg = DemoConfig(split=args.split, task=args.task, num=args.num, obs_mode=args.obs_mode, out=str(args.out),
-                             workers=args.workers, seed=args.seed, chunk=args.chunk, waypoint_obs=args.waypoint_obs)
+                             workers=args.workers, seed=args.seed, chunk=args.chunk, waypoint_obs=args.waypoint_obs,
+                             learner=args.learner, takeover_max=args.takeover_max)
             summary = generate_demos(cfg, progress=not args.no_progress)
         elif args.cmd == "stats":
             from .demos import summarize

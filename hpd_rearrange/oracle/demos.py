@@ -13,6 +13,15 @@ episode can be replayed from its start state. We add two datasets per trajectory
 stage oracle's w_i over navigate, pick, place, open; zero outside the main task), each for the
 state after the step.
 
+**Expert takeover (DAgger's data aggregation with a scripted expert).** With `learner` (a
+training checkpoint), each attempt lets the learner act deterministically for the first k steps
+(k uniform in [0, `takeover_max`], drawn per attempt from (seed, attempt)) and the expert, reset
+where the learner left the robot, finish the episode. The expert is a script that plans from the
+current state, so it labels the states the learner's own mistakes lead to — what DAgger asks of
+its expert — by acting from them. The per-step dataset `expert_steps` (T,) says which actions are
+the expert's; cloning fits only those (`train/demo_data.py`), the learner's steps before them
+being the recurrent state's context. Expert-only demos have `expert_steps` all true.
+
 Attempts are grouped in chunks of `chunk` (default 10); each chunk is one `chunk_NNNNN.h5` /
 `.json` pair written under a temporary name and renamed when complete, so an interrupted run
 loses at most the chunks in progress and `demos` run again continues after the last complete
@@ -48,6 +57,14 @@ class DemoConfig:
     chunk: int = 10
     waypoint_obs: bool = False  # also record the privileged waypoint observation (for state-mode policies)
     max_attempts: int | None = None  # default: 3·num + 2 chunks
+    learner: str | None = None  # a checkpoint that acts before the expert takes over (expert takeover)
+    takeover_max: int = 100  # the learner acts for k ~ U{0..takeover_max} steps
+
+    def __post_init__(self) -> None:
+        if self.takeover_max < 0:
+            raise ValueError(f"--takeover-max: must be >= 0, got {self.takeover_max}")
+        if self.learner is not None and not Path(self.learner).is_file():
+            raise ValueError(f"--learner: {self.learner}: no such checkpoint file")
 
     @property
     def attempt_cap(self) -> int:
@@ -78,28 +95,47 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
                         source_desc="hpd_rearrange oracle expert (privileged, scripted)")
     env = HPDGymEnv(rec)
     expert = OracleExpert(env)
+    learner = None
+    if cfg.learner is not None:
+        from ..contract import ACTION_DIM
+        from ..train.checkpoint import load_acting_policy
+
+        learner = load_acting_policy(cfg.learner, env.observation_space, ACTION_DIM, task=cfg.task)
     n_eps = len(raw.episodes)
     kept, attempts, t0 = [], [], time.perf_counter()
     try:
         for k in range(c * cfg.chunk, (c + 1) * cfg.chunk):
             index, seed = k % n_eps, cfg.seed + k
             obs, info = env.reset(seed=seed, options={"episode_index": index})
-            expert.reset()
-            flags, rel = [], []
+            takeover = 0
+            if learner is not None:
+                learner.reset()
+                takeover = int(np.random.default_rng([cfg.seed, k]).integers(0, cfg.takeover_max + 1))
+            else:
+                expert.reset()
+            flags, rel, by_expert = [], [], []
             term = trunc = False
             while not (term or trunc):
-                obs, _, term, trunc, info = env.step(expert.act(obs))
+                t = len(flags)
+                if t == takeover and learner is not None:
+                    expert.reset()  # it plans from where the learner left the robot
+                action = expert.act(obs) if t >= takeover else learner.act(obs)
+                obs, _, term, trunc, info = env.step(action)
                 flags.append([bool(info[f]) for f in STAGE_FLAGS])
                 rel.append(np.asarray(info["relevance"], dtype=np.float32).reshape(-1))
+                by_expert.append(t >= takeover)
             success = bool(info["success"])
+            keep = success and any(by_expert)  # a learner success alone has no expert label
             attempts.append({"attempt": k, "episode_index": index, "seed": seed, "success": success,
-                             "steps": len(flags), "failure": None if success else expert.failure})
-            rec.flush_trajectory(save=success)
-            if success:
+                             "steps": len(flags), "takeover": takeover,
+                             "failure": None if success else (expert.failure if any(by_expert) else "learner")})
+            rec.flush_trajectory(save=keep)
+            if keep:
                 # RecordEpisode names the group after its episode counter; our per-step extras join it.
                 group = rec._h5_file[f"traj_{rec._episode_id}"]
                 group.create_dataset("stage_flags", data=np.asarray(flags, dtype=bool))
                 group.create_dataset("relevance", data=np.stack(rel))
+                group.create_dataset("expert_steps", data=np.asarray(by_expert, dtype=bool))
                 kept.append(k)
     finally:
         env.close()
@@ -125,7 +161,9 @@ def existing_chunks(out: Path, cfg: DemoConfig) -> dict[int, dict]:
     done = {}
     for p in sorted(out.glob("chunk_*.json")):
         s = _chunk_summary(p)
-        theirs = {k: s["config"].get(k, False) for k in ("split", "task", "obs_mode", "seed", "chunk", "waypoint_obs")}
+        keys = ("split", "task", "obs_mode", "seed", "chunk", "waypoint_obs", "learner", "takeover_max")
+        defaults = {"waypoint_obs": False, "learner": None, "takeover_max": DemoConfig.takeover_max}
+        theirs = {k: s["config"].get(k, defaults.get(k)) for k in keys}
         ours = {k: getattr(cfg, k) for k in theirs}
         if theirs != ours:
             diff = ", ".join(f"{k}: {theirs[k]!r} there, {ours[k]!r} asked" for k in theirs if theirs[k] != ours[k])

@@ -33,6 +33,9 @@ class Trajectory:
     actions: np.ndarray  # (T, A)
     task_id: int
     source: str
+    # (T,) 1 where the action is the expert's; 0 for a learner's steps before an expert takeover
+    # (`oracle demos --learner`), which only give the recurrent state its context. None: all 1.
+    labelled: np.ndarray | None = None
 
     @property
     def length(self) -> int:
@@ -76,7 +79,13 @@ def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim
                         if not np.isfinite(arr).all():
                             raise ValueError(f"{where}: observation {key!r} has non-finite values")
                         obs[key] = arr
-                    trajs.append(Trajectory(obs, actions, TASK_NAMES.index(task), where))
+                    labelled = None
+                    if "expert_steps" in g:
+                        labelled = np.asarray(g["expert_steps"], dtype=np.float32)
+                        if labelled.shape != (actions.shape[0],):
+                            raise ValueError(f"{where}: expert_steps has shape {labelled.shape}, expected "
+                                             f"({actions.shape[0]},)")
+                    trajs.append(Trajectory(obs, actions, TASK_NAMES.index(task), where, labelled))
     if not trajs:
         raise ValueError(f"bc.demos: no trajectories in {[str(f) for f in folders]}")
     return trajs
@@ -112,7 +121,7 @@ def relabel_grasp(traj: Trajectory, mode: str, radius: float = HINDSIGHT_RADIUS)
                 t -= 1
     actions = traj.actions.copy()
     actions[:, GRASP_DIM] = labels
-    return Trajectory(traj.obs, actions, traj.task_id, traj.source)
+    return Trajectory(traj.obs, actions, traj.task_id, traj.source, traj.labelled)
 
 
 @dataclass
@@ -125,6 +134,12 @@ class Window:
     prev_actions: torch.Tensor  # (L, B, A) the demo's previous action (0 at the trajectory's start)
 
 
+def _first_window(t: Trajectory, seq_len: int) -> int:
+    if t.labelled is None or not t.labelled.any():
+        return 0
+    return max(0, int(np.argmax(t.labelled > 0)) - seq_len + 1)
+
+
 class DemoWindows:
     """Windows of `seq_len` steps from random steps, or (`full_episodes`) whole trajectories from
     their first step, `seq_len` then being the longest trajectory's length."""
@@ -135,8 +150,9 @@ class DemoWindows:
         if full_episodes:
             self.starts = np.stack([np.arange(len(trajs)), np.zeros(len(trajs), dtype=np.int64)], 1)
         else:
-            self.starts = np.concatenate([np.stack([np.full(t.length, i), np.arange(t.length)], 1)
-                                          for i, t in enumerate(trajs)])
+            # windows that hold at least one labelled step (the learner's prefix is context only)
+            self.starts = np.concatenate([np.stack([np.full(t.length - f, i), np.arange(f, t.length)], 1)
+                                          for i, t in enumerate(trajs) for f in [_first_window(t, seq_len)]])
         self._transitions = sum(t.length for t in trajs)
         self.rng = np.random.default_rng(seed)
 
@@ -167,7 +183,7 @@ class DemoWindows:
             if s > 0:
                 prev[0, b] = t.actions[s - 1]
             prev[1:n, b] = t.actions[s:s + n - 1]
-            mask[:n, b] = 1.0
+            mask[:n, b] = 1.0 if t.labelled is None else t.labelled[s:s + n]
             tasks[b] = t.task_id
         return Window({k: torch.from_numpy(v) for k, v in obs.items()}, torch.from_numpy(act),
                       torch.from_numpy(mask), torch.from_numpy(starts), torch.from_numpy(tasks), torch.from_numpy(prev))
