@@ -131,10 +131,28 @@ def test_grasp_labels_latch_the_held_state_and_widen_the_grasp_in_hindsight():
     assert relabel_grasp(traj, "expert") is traj
     latched = relabel_grasp(traj, "latched").actions[:, 9]
     np.testing.assert_array_equal(latched, [-1, -1, -1, -1, 1, -1, -1, 1])
-    hind = relabel_grasp(traj, "hindsight").actions[:, 9]
+    hind = relabel_grasp(traj, "hindsight", radius=0.12).actions[:, 9]
     # steps 3 (0.10 m) and 4 lie within 0.12 m before the grasp; step 2 (0.14 m) does not; the
     # second grasp happens 0.40 m from the target's start, so only its latched label counts
     np.testing.assert_array_equal(hind, [-1, -1, -1, 1, 1, -1, -1, 1])
+    # the default radius (0.25 m) takes steps 1 (0.20 m) and 2 as well, never step 0 (0.30 m)
+    np.testing.assert_array_equal(relabel_grasp(traj, "hindsight").actions[:, 9], [-1, 1, 1, 1, 1, -1, -1, 1])
     np.testing.assert_array_equal(relabel_grasp(traj, "hindsight").actions[:, :9], traj.actions[:, :9])
     with pytest.raises(ValueError, match="bc.grasp_labels"):
         relabel_grasp(traj, "sticky")
+
+
+def test_max_demos_per_folder_keeps_the_first_in_recording_order(tmp_path):
+    import shutil
+
+    from hpd_rearrange.envs.gym_env import observation_space
+    from hpd_rearrange.train.demo_data import load_demos
+
+    for c in (0, 1):
+        for ext in ("h5", "json"):
+            shutil.copy(SAMPLE / f"chunk_00000.{ext}", tmp_path / f"chunk_0000{c}.{ext}")
+    space = observation_space("state", 128)
+    both = load_demos([tmp_path], space, 10)
+    first = load_demos([tmp_path], space, 10, max_per_folder=1)
+    assert len(both) == 2 and len(first) == 1 and first[0].source == both[0].source
+    assert "chunk_00000" in first[0].source

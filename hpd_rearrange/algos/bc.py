@@ -15,6 +15,9 @@ HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 @dataclass
 class BCConfig:
     demos: list[str] = field(default_factory=list)  # demo folders (python -m hpd_rearrange.oracle demos)
+    # Use only the first N trajectories of each folder (in recording order; None: all): the
+    # success-against-demos curve clones growing prefixes of one demo set.
+    max_demos_per_folder: int | None = None
     seq_len: int = 32
     # Whole trajectories from their first step (seq_len = the longest; the recurrent state then
     # sees exactly what it sees when the policy acts), rather than windows from random steps.
@@ -26,6 +29,7 @@ class BCConfig:
     # the held state it keeps (latched), or latched plus the steps where a grasp would also have
     # attached the target (hindsight).
     grasp_labels: str = "hindsight"
+    hindsight_radius: float = 0.25  # metres, gripper → target start: where the hindsight labels grasp
     # Per action dimension loss weights (None: all 1). The expert's grasp command is +1 for a
     # few steps of each demo and 0 otherwise, so its errors are rare; a larger weight on the grasp
     # dimension (the last) makes them count.
@@ -42,6 +46,10 @@ class BCConfig:
             raise ValueError("bc.seq_len, bc.batch_sequences and bc.log_interval must be >= 1")
         if self.grasp_labels not in ("expert", "latched", "hindsight"):
             raise ValueError(f"bc.grasp_labels: expected expert, latched or hindsight, got {self.grasp_labels!r}")
+        if self.max_demos_per_folder is not None and self.max_demos_per_folder < 1:
+            raise ValueError(f"bc.max_demos_per_folder: must be >= 1, got {self.max_demos_per_folder}")
+        if not self.hindsight_radius > 0:
+            raise ValueError(f"bc.hindsight_radius: must be > 0, got {self.hindsight_radius}")
         if self.dim_weights is not None and any(not w >= 0 for w in self.dim_weights):
             raise ValueError(f"bc.dim_weights: must be >= 0, got {self.dim_weights}")
         if not 0.0 <= self.val_fraction < 1.0:

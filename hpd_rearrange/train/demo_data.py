@@ -22,9 +22,8 @@ import torch
 from ..contract import GRASP_DIM, TASK_NAMES
 
 GRASP_LABELS = ("expert", "latched", "hindsight")
-# A grasp attaches what lies within the magic grasp's 0.15 m radius (`envs/grasp.py`); the
-# hindsight labels use a smaller radius so that a cloned early grasp still lands inside it.
-HINDSIGHT_RADIUS = 0.12
+# The default of `bc.hindsight_radius` (see `relabel_grasp`).
+HINDSIGHT_RADIUS = 0.25
 
 
 @dataclass
@@ -42,11 +41,15 @@ class Trajectory:
         return int(self.actions.shape[0])
 
 
-def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim: int) -> list[Trajectory]:
+def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim: int,
+               max_per_folder: int | None = None) -> list[Trajectory]:
+    """Every trajectory of every folder, in recording order (chunk by chunk); `max_per_folder`
+    keeps the first N of each folder."""
     import h5py
 
     trajs: list[Trajectory] = []
     for folder in folders:
+        first = len(trajs)
         chunks = sorted(Path(folder).glob("chunk_*.json"))
         if not chunks:
             raise ValueError(f"bc.demos: {folder}: no demo chunks (chunk_*.json); record them with "
@@ -59,6 +62,8 @@ def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim
                                  f"{TASK_NAMES}")
             with h5py.File(meta_path.with_suffix(".h5"), "r") as f:
                 for ep in meta["episodes"]:
+                    if max_per_folder is not None and len(trajs) - first >= max_per_folder:
+                        break
                     name = f"traj_{ep['episode_id']}"
                     where = f"{meta_path.with_suffix('.h5')}: {name}"
                     if name not in f:
@@ -101,8 +106,10 @@ def relabel_grasp(traj: Trajectory, mode: str, radius: float = HINDSIGHT_RADIUS)
       −1 on every other step: the state the expert keeps, which the env's hysteresis turns into
       the same grasps and releases.
     - `hindsight`: `latched`, and the steps just before the expert grasps the target at its start
-      position on which the gripper was already within `radius` of it are +1 too: a grasp there
-      would have attached the object as well, so the label need not fall on one exact step.
+      position on which the gripper was already within `radius` of it are +1 too. A grasp command
+      holds while it stays above +0.5 and attaches the target once the gripper comes within the
+      magic grasp's 0.15 m (`envs/grasp.py`), so grasping early on the final approach does what
+      the expert's one-step grasp does, and the label need not fall on one exact step.
     """
     if mode == "expert":
         return traj
