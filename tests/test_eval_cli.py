@@ -91,6 +91,41 @@ def test_random_policy_tiny_run_writes_the_table_and_a_valid_json(root, tmp_path
         e["episode_return"] for e in hard]
 
 
+def test_a_stopped_evaluation_resumes_with_the_episodes_it_finished(root, tmp_path, monkeypatch):
+    from hpd_rearrange.eval import evaluation
+
+    args = ["--policy", "random", "--episodes-limit", "2", "--seeds", "1", "--max-steps", "5", "--workers", "0",
+            "--no-progress"]
+    whole = tmp_path / "whole"
+    assert main([*args, "--out", str(whole)]) == 0
+    real, ran = evaluation.run_jobs, []
+
+    def stopped_after_two(settings, jobs, workers, progress=None):
+        def each(rec):
+            progress(rec)
+            ran.append(rec)
+            if len(ran) == 2:
+                raise KeyboardInterrupt  # as Ctrl-C after the second episode
+
+        return real(settings, jobs, workers, each)
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(evaluation, "run_jobs", stopped_after_two)
+    assert main([*args, "--out", str(out)]) == 130
+    partial = out / evaluation.PARTIAL
+    assert len(partial.read_text().splitlines()) == 1 + 2 and not (out / "results.json").exists()
+    asked = []
+    monkeypatch.setattr(evaluation, "run_jobs", lambda s, jobs, w, p=None: asked.append(list(jobs)) or real(s, jobs, w, p))
+    assert main([*args, "--out", str(out)]) == 0
+    assert len(asked[0]) == 2 and not partial.exists()  # only the two episodes the stopped run had not finished
+    key = [(e["split"], e["episode_index"], e["episode_return"]) for e in read_result(whole / "results.json")["episodes"]]
+    assert [(e["split"], e["episode_index"], e["episode_return"]) for e in read_result(out / "results.json")["episodes"]] == key
+    # records made with other settings are not reused
+    partial.write_text(json.dumps({"settings_digest": "another"}) + "\n" + "{}\n")
+    asked.clear()
+    assert main([*args, "--out", str(out)]) == 0 and len(asked[0]) == 4
+
+
 @pytest.mark.sim
 def test_subskill_evaluation_scores_the_oracle_on_pick_start_states(root, tmp_path, capsys):
     out = tmp_path / "pick"

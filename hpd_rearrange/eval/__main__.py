@@ -23,6 +23,9 @@ The map-based system's SAC checkpoints (`env_kind: mapmm`) are scored in Table I
 
   python -m hpd_rearrange.eval mapmm --task task1 --checkpoint runs/mapmm_task1_ssd/checkpoints/last.pt
 
+A stopped evaluation resumes: finished episodes are appended to <out>/.partial.jsonl as they end,
+and the same command again runs only the rest (records made with other settings are discarded).
+
 Exit status: 0 done, 2 bad input (checkpoint, split, options; nothing written), 1 a failure
 while running episodes (nothing written).
 """
@@ -98,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: nothing written", file=sys.stderr)
+        print("interrupted: no results written; the finished episodes are kept in <out>/.partial.jsonl and the "
+              "same command continues from them", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - an episode failed; say so plainly
         print(f"error while evaluating (nothing written): {e}", file=sys.stderr)

@@ -9,6 +9,8 @@ record the videos into a temporary folder, and only then write `results.md` and 
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import shutil
 import tempfile
 import time
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from ..contract import TASK_HORIZONS, TASK_NAMES
 from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
+from .metrics import EpisodeRecord
 from .report import build_result, oracle_source_sha256, write_result
 from .runner import Job, RunSettings, run_jobs
 from .splits import EVAL_SPLITS, check_split, read_pins
@@ -130,6 +133,67 @@ def record_videos(cfg: EvalConfig, settings: RunSettings, folder: Path) -> list[
     return out
 
 
+PARTIAL = ".partial.jsonl"
+
+
+def settings_digest(settings: RunSettings, oracle_source: str | None) -> str:
+    """What the records of a stopped run must have been made with to be reused: the policy (and
+    checkpoint hash), task, observations, grasp mode, horizon, split hashes and oracle source."""
+    import hashlib
+
+    same = dataclasses.replace(settings, torch_threads=0)  # the worker count may change between runs
+    text = json.dumps({"settings": repr(same), "oracle_source": oracle_source}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class PartialRecords:
+    """Finished episodes of an evaluation in progress, one JSON line each after a header line with
+    the settings digest, so a stopped evaluation resumes (`evaluate` keeps those whose digest
+    matches and deletes the file once the results are written). A line cut by a kill is dropped."""
+
+    def __init__(self, path: Path, digest: str):
+        self.path, self.digest, self._fh = path, digest, None
+
+    def load(self) -> dict:
+        if not self.path.is_file():
+            return {}
+        lines = self.path.read_text().splitlines()
+        try:
+            header = json.loads(lines[0]) if lines else {}
+        except json.JSONDecodeError:
+            header = {}
+        if header.get("settings_digest") != self.digest:
+            self.path.unlink()  # another configuration's episodes: start over
+            return {}
+        out = {}
+        for line in lines[1:]:
+            try:
+                rec = EpisodeRecord.from_dict(json.loads(line))
+            except (json.JSONDecodeError, ValueError, TypeError):
+                continue
+            out[Job(rec.split, rec.episode_index, rec.seed)] = rec
+        return out
+
+    def append(self, rec) -> None:
+        if self._fh is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            new = not self.path.is_file()
+            self._fh = self.path.open("a")
+            if new:
+                self._fh.write(json.dumps({"settings_digest": self.digest}) + "\n")
+        self._fh.write(json.dumps(rec.to_dict()) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def remove(self) -> None:
+        self.close()
+        self.path.unlink(missing_ok=True)
+
+
 def evaluate(cfg: EvalConfig) -> dict:
     """Run the evaluation of `cfg`, write `<out>/results.{json,md}`, return the result document."""
     t_start = time.perf_counter()
@@ -156,13 +220,27 @@ def evaluate(cfg: EvalConfig) -> dict:
     settings = RunSettings(spec, cfg.task, obs_mode, camera_size, cfg.grasp_mode, cfg.max_steps,
                            tuple((s, infos[s].sha256) for s in cfg.splits), torch_threads=1 if cfg.workers else 0,
                            waypoint_obs=waypoint)
-    # 3. the episodes
+    # 3. the episodes; finished ones of a stopped run with the same settings are kept
     jobs = [Job(s, k, seed) for s in cfg.splits for seed in seeds for k in range(counts[s])]
-    bar, update = _progress_bar(len(jobs), cfg.progress)
+    source = oracle_source_sha256() if cfg.policy == "oracle" else None
+    partial = PartialRecords(out_dir / PARTIAL, settings_digest(settings, source))
+    kept = partial.load()
+    todo = [j for j in jobs if j not in kept]
+    if kept and cfg.progress:
+        print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} episodes done before ({partial.path})")
+    bar, update = _progress_bar(len(todo), cfg.progress)
+
+    def finished(rec) -> None:
+        partial.append(rec)
+        update(rec)
+
     try:
-        records = run_jobs(settings, jobs, cfg.workers, update)
+        fresh = run_jobs(settings, todo, cfg.workers, finished) if todo else []
     finally:
         bar.close()
+        partial.close()
+    by_job = {**kept, **{Job(r.split, r.episode_index, r.seed): r for r in fresh}}
+    records = [by_job[j] for j in jobs]
     # 4. videos, into a temporary folder beside the results
     videos, tmp_videos = [], None
     if cfg.video:
@@ -189,5 +267,6 @@ def evaluate(cfg: EvalConfig) -> dict:
     finally:
         if tmp_videos is not None:
             shutil.rmtree(tmp_videos, ignore_errors=True)
+    partial.remove()
     doc["out_dir"] = str(out_dir)
     return doc
