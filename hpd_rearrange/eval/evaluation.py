@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..contract import TASK_HORIZONS, TASK_NAMES
-from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
 from .metrics import EpisodeRecord
+from .policies import POLICY_KINDS, CheckpointPolicy, PolicySpec, checkpoint_env_settings, describe_checkpoint
 from .report import build_result, oracle_source_sha256, write_result
 from .runner import Job, RunSettings, run_jobs
 from .splits import EVAL_SPLITS, check_split, read_pins
