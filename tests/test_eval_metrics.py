@@ -163,3 +163,26 @@ def test_an_invalid_result_is_not_written(tmp_path):
     with pytest.raises(ResultSchemaError):
         write_result(tmp_path / "out", doc)
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+
+
+def test_demo_curve_reads_the_demo_counts_of_bc_results(tmp_path, capsys):
+    from hpd_rearrange.eval.demo_curve import main as curve_main
+
+    paths = []
+    for n, rates in ((200, (60, 20)), (50, (10, 0))):
+        ck = {"path": f"runs/bc_{n}/last.pt", "sha256": "cd" * 32, "algo": "bc", "step": 1, "update": 1,
+              "architecture": {}, "config": {}, "demos": {"train": n - n // 10, "val": n // 10, "transitions": 9}}
+        recs = grid({("easy", 0): rates[0], ("hard", 0): 2 * rates[1]}, seeds=(0,))
+        doc = make_doc(recs, seeds=(0,), policy={"kind": "checkpoint", "checkpoint": ck})
+        _, js = write_result(tmp_path / f"r{n}", doc)
+        paths.append(str(js))
+    assert curve_main([*paths, "--out", str(tmp_path / "curve.png")]) == 0
+    pts = json.loads((tmp_path / "curve.json").read_text())["points"]
+    assert [p["demos"] for p in pts] == [50, 200] and [p["train_demos"] for p in pts] == [45, 180]
+    assert pts[1]["success"]["easy"] == pytest.approx(60.0) and pts[1]["success"]["hard"] == pytest.approx(20.0)
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+    _, rnd = write_result(tmp_path / "random", make_doc(seeds=(0,), records=grid({("easy", 0): 1, ("hard", 0): 1},
+                                                                                   seeds=(0,))))
+    capsys.readouterr()
+    assert curve_main([str(rnd), "--out", str(tmp_path / "x.png")]) == 2
+    assert "not a BC checkpoint" in capsys.readouterr().err

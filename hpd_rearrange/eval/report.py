@@ -3,7 +3,7 @@
 JSON (`results.json`, format `hpd_rearrange.eval_result`, version 1):
 
     format, version, name, created (UTC ISO time), wall_s
-    policy      {kind, checkpoint: null | {path, sha256, algo, step, update, architecture, config}}
+    policy      {kind, checkpoint: null | {path, sha256, algo, step, update, architecture, config[, demos]}}
     config      {splits, seeds, episodes_limit, horizon, grasp_mode, obs_mode, camera_size, workers, video}
     run         {standard: bool, reduced: [reasons]}   standard = every episode of both splits,
                                                        >= 3 seeds, the task's own 1500-step horizon

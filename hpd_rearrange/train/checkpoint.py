@@ -223,9 +223,13 @@ def env_settings(path: Path | str, ckpt: dict) -> dict:
 
 
 def describe(path: Path | str, ckpt: dict) -> dict:
-    """What a result file records about the checkpoint it scored."""
-    return {"algo": ckpt.get("algo"), "step": ckpt.get("step"), "update": ckpt.get("update"),
-            "architecture": ckpt.get("architecture"), "config": ckpt.get("config")}
+    """What a result file records about the checkpoint it scored (a BC checkpoint: also its demo
+    counts, train / val trajectories and transitions)."""
+    out = {"algo": ckpt.get("algo"), "step": ckpt.get("step"), "update": ckpt.get("update"),
+           "architecture": ckpt.get("architecture"), "config": ckpt.get("config")}
+    if ckpt.get("demos") is not None:
+        out["demos"] = ckpt["demos"]
+    return out
 
 
 def policy_weights(path: Path | str, ckpt: dict) -> dict:
