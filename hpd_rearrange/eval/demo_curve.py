@@ -7,7 +7,8 @@ Each results.json (of `python -m hpd_rearrange.eval --checkpoint` on a BC checkp
 point: x = the demos the checkpoint was cloned from (training + held-out trajectories, from the
 result's `policy.checkpoint.demos`, or from the checkpoint file itself for results written before
 that field existed), y = the success rate (%) per split and pooled. Points that share a demo count
-(several seeds or variants) are drawn side by side; the JSON keeps every point with its source.
+(several training seeds) are drawn each, with a line through their mean; the JSON keeps every
+point with its source.
 """
 
 from __future__ import annotations
@@ -46,10 +47,14 @@ def plot(points: list[dict], out: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for split, style in (("all", "o-"), ("easy", "s--"), ("hard", "^:")):
-        pts = sorted((p["demos"], p["success"][split]) for p in points if split in p["success"])
-        if pts:
-            ax.plot([x for x, _ in pts], [y for _, y in pts], style, label=split)
+    for split, (marker, line) in (("all", ("o", "-")), ("easy", ("s", "--")), ("hard", ("^", ":"))):
+        pts = [(p["demos"], p["success"][split]) for p in points if split in p["success"]]
+        if not pts:
+            continue
+        xs = sorted({x for x, _ in pts})
+        means = [sum(y for x2, y in pts if x2 == x) / sum(1 for x2, _ in pts if x2 == x) for x in xs]
+        (handle,) = ax.plot(xs, means, line, label=split)
+        ax.scatter([x for x, _ in pts], [y for _, y in pts], marker=marker, color=handle.get_color(), s=18)
     ax.set_xlabel("demonstrations")
     ax.set_ylabel("success (%)")
     ax.set_title(title, fontsize=9)
