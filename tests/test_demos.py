@@ -114,7 +114,7 @@ def test_expert_takeover_records_which_steps_are_the_experts(tmp_path):
     record_chunk(cfg, 1)  # attempt 1: the sample demo's start state, which the expert solves
     attempt = json.loads((out / "chunk_00001.json").read_text())["hpd_rearrange"]["attempts"][0]
     k = attempt["takeover"]
-    assert 0 <= k <= 4 and attempt["success"], attempt
+    assert 0 <= k <= 4 and attempt["success"] and attempt["kept"], attempt
     with h5py.File(out / "chunk_00001.h5") as f:
         steps = f["traj_0/expert_steps"][:]
     assert steps.dtype == bool and not steps[:k].any() and steps[k:].all()

@@ -126,7 +126,7 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
                 by_expert.append(t >= takeover)
             success = bool(info["success"])
             keep = success and any(by_expert)  # a learner success alone has no expert label
-            attempts.append({"attempt": k, "episode_index": index, "seed": seed, "success": success,
+            attempts.append({"attempt": k, "episode_index": index, "seed": seed, "success": success, "kept": keep,
                              "steps": len(flags), "takeover": takeover,
                              "failure": None if success else (expert.failure if any(by_expert) else "learner")})
             rec.flush_trajectory(save=keep)
@@ -152,7 +152,7 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
 
 def _chunk_summary(path: Path) -> dict:
     d = json.loads(path.read_text())["hpd_rearrange"]
-    return {"chunk": d["chunk"], "kept": sum(a["success"] for a in d["attempts"]), "attempts": len(d["attempts"]),
+    return {"chunk": d["chunk"], "kept": sum(a.get("kept", a["success"]) for a in d["attempts"]), "attempts": len(d["attempts"]),
             "seconds": d["seconds"], "config": d["config"]}
 
 
@@ -229,7 +229,7 @@ def summarize(out: Path) -> dict:
         attempts += d["hpd_rearrange"]["attempts"]
         seconds += d["hpd_rearrange"]["seconds"]
         files.append(p.with_suffix(".h5").name)
-    ok = [a for a in attempts if a["success"]]
+    ok = [a for a in attempts if a.get("kept", a["success"])]  # a learner-only success is not kept
     failures: dict[str, int] = {}
     for a in attempts:
         if not a["success"]:
