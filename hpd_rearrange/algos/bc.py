@@ -10,6 +10,8 @@ import torch
 from ..policy import RecurrentActorCritic
 
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+GRASP_LABELS = ("expert", "latched", "hindsight")  # `bc.grasp_labels` (train/demo_data.relabel_grasp)
+HINDSIGHT_RADIUS = 0.25  # metres, gripper → target start: where the hindsight labels grasp
 
 
 @dataclass
@@ -29,7 +31,7 @@ class BCConfig:
     # the held state it keeps (latched), or latched plus the steps where a grasp would also have
     # attached the target (hindsight).
     grasp_labels: str = "hindsight"
-    hindsight_radius: float = 0.25  # metres, gripper → target start: where the hindsight labels grasp
+    hindsight_radius: float = HINDSIGHT_RADIUS
     # Per action dimension loss weights (None: all 1). The expert's grasp command is +1 for a
     # few steps of each demo and 0 otherwise, so its errors are rare; a larger weight on the grasp
     # dimension (the last) makes them count.
@@ -44,8 +46,8 @@ class BCConfig:
             raise ValueError(f"bc.loss: expected nll or mse, got {self.loss!r}")
         if self.seq_len < 1 or self.batch_sequences < 1 or self.log_interval < 1:
             raise ValueError("bc.seq_len, bc.batch_sequences and bc.log_interval must be >= 1")
-        if self.grasp_labels not in ("expert", "latched", "hindsight"):
-            raise ValueError(f"bc.grasp_labels: expected expert, latched or hindsight, got {self.grasp_labels!r}")
+        if self.grasp_labels not in GRASP_LABELS:
+            raise ValueError(f"bc.grasp_labels: expected one of {GRASP_LABELS}, got {self.grasp_labels!r}")
         if self.max_demos_per_folder is not None and self.max_demos_per_folder < 1:
             raise ValueError(f"bc.max_demos_per_folder: must be >= 1, got {self.max_demos_per_folder}")
         if not self.hindsight_radius > 0:

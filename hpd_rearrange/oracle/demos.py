@@ -107,18 +107,16 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
         for k in range(c * cfg.chunk, (c + 1) * cfg.chunk):
             index, seed = k % n_eps, cfg.seed + k
             obs, info = env.reset(seed=seed, options={"episode_index": index})
-            takeover = 0
+            takeover = 0  # the step the expert starts on
             if learner is not None:
                 learner.reset()
                 takeover = int(np.random.default_rng([cfg.seed, k]).integers(0, cfg.takeover_max + 1))
-            else:
-                expert.reset()
             flags, rel, by_expert = [], [], []
             term = trunc = False
             while not (term or trunc):
                 t = len(flags)
-                if t == takeover and learner is not None:
-                    expert.reset()  # it plans from where the learner left the robot
+                if t == takeover:
+                    expert.reset()  # it plans from where the robot is (the start, or where the learner left it)
                 action = expert.act(obs) if t >= takeover else learner.act(obs)
                 obs, _, term, trunc, info = env.step(action)
                 flags.append([bool(info[f]) for f in STAGE_FLAGS])
@@ -152,8 +150,9 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
 
 def _chunk_summary(path: Path) -> dict:
     d = json.loads(path.read_text())["hpd_rearrange"]
-    return {"chunk": d["chunk"], "kept": sum(a.get("kept", a["success"]) for a in d["attempts"]), "attempts": len(d["attempts"]),
-            "seconds": d["seconds"], "config": d["config"]}
+    kept = sum(a.get("kept", a["success"]) for a in d["attempts"])
+    return {"chunk": d["chunk"], "kept": kept, "attempts": len(d["attempts"]), "seconds": d["seconds"],
+            "config": d["config"]}
 
 
 def existing_chunks(out: Path, cfg: DemoConfig) -> dict[int, dict]:

@@ -59,7 +59,8 @@ class BCTrainer:
         torch.manual_seed(cfg.seed)
         space = observation_space(cfg.env.obs_mode, cfg.env.camera_size, cfg.env.waypoint_obs)
         self.policy = RecurrentActorCritic(cfg.policy, space, ACTION_DIM, len(TASK_NAMES))
-        trajs = [relabel_grasp(t, bc.grasp_labels, bc.hindsight_radius) for t in load_demos(bc.demos, space, ACTION_DIM, bc.max_demos_per_folder)]
+        demos = load_demos(bc.demos, space, ACTION_DIM, bc.max_demos_per_folder)
+        trajs = [relabel_grasp(t, bc.grasp_labels, bc.hindsight_radius) for t in demos]
         order = np.random.default_rng(bc.seed).permutation(len(trajs))
         n_val = int(round(bc.val_fraction * len(trajs))) if len(trajs) > 1 else 0
         self.val = (DemoWindows([trajs[i] for i in order[:n_val]], bc.seq_len, bc.seed + 1, bc.full_episodes)

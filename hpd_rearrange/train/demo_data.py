@@ -19,11 +19,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from ..algos.bc import GRASP_LABELS, HINDSIGHT_RADIUS
 from ..contract import GRASP_DIM, TASK_NAMES
-
-GRASP_LABELS = ("expert", "latched", "hindsight")
-# The default of `bc.hindsight_radius` (see `relabel_grasp`).
-HINDSIGHT_RADIUS = 0.25
 
 
 @dataclass
@@ -158,8 +155,11 @@ class DemoWindows:
             self.starts = np.stack([np.arange(len(trajs)), np.zeros(len(trajs), dtype=np.int64)], 1)
         else:
             # windows that hold at least one labelled step (the learner's prefix is context only)
-            self.starts = np.concatenate([np.stack([np.full(t.length - f, i), np.arange(f, t.length)], 1)
-                                          for i, t in enumerate(trajs) for f in [_first_window(t, seq_len)]])
+            per_traj = []
+            for i, t in enumerate(trajs):
+                steps = np.arange(_first_window(t, seq_len), t.length)
+                per_traj.append(np.stack([np.full(len(steps), i), steps], 1))
+            self.starts = np.concatenate(per_traj)
         self._transitions = sum(t.length for t in trajs)
         self.rng = np.random.default_rng(seed)
 
