@@ -154,6 +154,25 @@ def test_oracle_runs_through_its_reset_act_interface(root, tmp_path, capsys):
     assert ep["split"] == "hard" and ep["steps"] == 4 and "failure" in ep
 
 
+def test_the_oracle_source_digest_covers_the_expert_files_only(tmp_path, monkeypatch):
+    import hpd_rearrange.oracle as oracle_pkg
+    from hpd_rearrange.oracle.certify import expert_digest
+
+    names = {p.name for p in oracle_pkg.EXPERT_SOURCES}
+    assert {"expert.py", "arm_plan.py", "arm_ik.py", "fetch_model.py"} <= names and "demos.py" not in names
+    copies = []
+    for src in oracle_pkg.EXPERT_SOURCES:
+        dst = tmp_path / src.name
+        dst.write_bytes(src.read_bytes())
+        copies.append(dst)
+    monkeypatch.setattr(oracle_pkg, "EXPERT_SOURCES", tuple(copies))
+    monkeypatch.setattr("hpd_rearrange.oracle.certify.EXPERT_SOURCES", tuple(copies))
+    before = (oracle_source_sha256(), expert_digest())
+    copies[0].write_text(copies[0].read_text() + "\n# an edit of the expert\n")
+    after = (oracle_source_sha256(), expert_digest())
+    assert before[0] != after[0] and before[1] != after[1]
+
+
 @pytest.mark.sim
 @pytest.mark.slow
 def test_two_workers_give_the_in_process_results(root, tmp_path):

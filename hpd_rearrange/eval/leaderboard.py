@@ -5,7 +5,7 @@ Regenerates the published leaderboard, `eval/LEADERBOARD.md`, from the rows list
 is (re-)evaluated when its result is missing or stale — it was run with another configuration
 than the row asks for (policy, seeds, splits, episode limit, horizon), on split files whose
 hashes are not the pinned ones, with a checkpoint file that has changed since, or (oracle rows)
-with other oracle source code. `--rerun none` only rebuilds the table from the stored results;
+with other expert source files (`oracle.EXPERT_SOURCES`). `--rerun none` only rebuilds the table from the stored results;
 `--rerun all` evaluates every row again.
 
 Row fields (`LeaderboardRow`): id, name, policy (random | oracle | checkpoint), checkpoint,

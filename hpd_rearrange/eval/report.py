@@ -64,10 +64,12 @@ def code_version() -> dict:
 
 
 def oracle_source_sha256() -> str:
-    """SHA-256 over the oracle package's source files: an oracle result is only current for this code."""
-    root = Path(__file__).resolve().parents[1] / "oracle"
+    """SHA-256 over the expert's source files (`oracle.EXPERT_SOURCES`): an oracle result is only
+    current for this expert."""
+    from ..oracle import EXPERT_SOURCES
+
     h = hashlib.sha256()
-    for p in sorted(root.glob("*.py")):
+    for p in EXPERT_SOURCES:
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 

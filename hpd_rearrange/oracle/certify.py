@@ -27,6 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..io_utils import atomic_write_text, data_relative
+from . import EXPERT_SOURCES
 
 DEFAULT_OUT = Path("eval/certification")
 
@@ -53,9 +54,8 @@ def run_episode(env, expert, index: int, seed: int = 0) -> dict:
 
 def expert_digest() -> str:
     """A digest of the expert's source: partial results of another version are not resumed."""
-    here = Path(__file__).parent
     h = hashlib.sha256()
-    for path in (here / "expert.py", here / "arm_plan.py", here / "arm_ik.py", here.parent / "fetch_model.py"):
+    for path in EXPERT_SOURCES:
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
