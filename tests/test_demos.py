@@ -126,3 +126,45 @@ def test_expert_takeover_records_which_steps_are_the_experts(tmp_path):
     np.testing.assert_array_equal(traj.labelled, steps.astype(np.float32))
     w = DemoWindows([traj], seq_len=8).window(np.array([[0, 0]]))
     np.testing.assert_array_equal(w.mask[:, 0].numpy(), steps[:8].astype(np.float32))
+
+
+def test_render_replays_state_demos_as_depth_demos_and_resumes(tmp_path, capsys):
+    from hpd_rearrange.contract import ACTION_DIM
+    from hpd_rearrange.envs.gym_env import observation_space
+    from hpd_rearrange.train.demo_data import load_demos
+
+    out = tmp_path / "depth"
+    assert oracle_main(["render", str(SAMPLE), "--obs-mode", "depth", "--out", str(out), "--no-progress"]) == 0
+    meta = json.loads(capsys.readouterr().out)
+    assert meta["obs_mode"] == "depth" and meta["demos"] == 1 and meta["diverged"] == 0
+    assert meta["max_state_error"] <= 1e-4
+    src_meta = json.loads((SAMPLE / "chunk_00000.json").read_text())
+    new_meta = json.loads((out / "chunk_00000.json").read_text())
+    assert new_meta["env_info"]["env_kwargs"]["obs_mode"] == "depth"
+    attempts = new_meta["hpd_rearrange"]["attempts"]
+    assert [{k: v for k, v in a.items() if k != "kept"} for a in attempts] == src_meta["hpd_rearrange"]["attempts"]
+    assert [a.get("kept", a["success"]) for a in attempts] == [False, True]
+    (src_ep,), (new_ep,) = src_meta["episodes"], new_meta["episodes"]
+    with h5py.File(SAMPLE / "chunk_00000.h5") as f, h5py.File(out / "chunk_00000.h5") as g:
+        a, b = f[f"traj_{src_ep['episode_id']}"], g[f"traj_{new_ep['episode_id']}"]
+        t = src_ep["elapsed_steps"]
+        assert b["obs/head_depth"].shape == (t + 1, 1, 128, 128) and b["obs/arm_depth"].shape == (t + 1, 1, 128, 128)
+        assert float(np.asarray(b["obs/head_depth"]).std()) > 0.01  # real images, not a constant
+        np.testing.assert_array_equal(a["actions"][:], b["actions"][:])
+        np.testing.assert_allclose(a["obs/joint"][:], b["obs/joint"][:], atol=1e-4)
+        for d in ("stage_flags", "relevance"):
+            np.testing.assert_array_equal(a[d][:], b[d][:])
+    # the depth policy's loader reads the rendered folder
+    (traj,) = load_demos([out], observation_space("depth", 128), ACTION_DIM)
+    assert traj.obs["head_depth"].shape == (t + 1, 1, 128, 128)
+    # a second run renders nothing new; other modes or sources are refused
+    before = (out / "chunk_00000.h5").stat().st_mtime_ns
+    assert oracle_main(["render", str(SAMPLE), "--obs-mode", "depth", "--out", str(out), "--no-progress"]) == 0
+    assert (out / "chunk_00000.h5").stat().st_mtime_ns == before
+    capsys.readouterr()
+    assert oracle_main(["render", str(SAMPLE), "--obs-mode", "state", "--out", str(tmp_path / "s")]) == 2
+    assert "already recorded in obs_mode 'state'" in capsys.readouterr().err
+    other = tmp_path / "other"
+    shutil.copytree(SAMPLE, other)
+    assert oracle_main(["render", str(other), "--obs-mode", "depth", "--out", str(out)]) == 2
+    assert "rendered from" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""`python -m hpd_rearrange.oracle {certify,demos,stats}`
+"""`python -m hpd_rearrange.oracle {certify,demos,render,stats}`
 
   certify {--split {easy,hard,train} | --episodes FILE} [--workers K] [--limit N] [--out DIR]
       Run the expert on every episode of a split (eval/certification/<split>.json) or of an
@@ -8,6 +8,10 @@
       Successful expert rollouts in ManiSkill's trajectory format (see oracle/demos.py);
       resumable: run it again to continue. --learner: a trained checkpoint acts for the first
       U{0..K} steps of each attempt and the expert takes over from there (DAgger-style data).
+  render SRC --obs-mode {state,depth} --out DIR [--workers K]
+      The demos of folder SRC replayed from their start states in another observation mode (e.g.
+      depth images for state demos; see oracle/demo_render.py): checked against the recorded
+      states, resumable, same format. Much faster than recording them again.
   stats DIR
       Demos, attempts, the expert's success rate, steps and generation time of a demo folder.
 
@@ -52,6 +56,12 @@ def main(argv=None) -> int:
                    help="a checkpoint that acts first; the expert takes over after U{0..--takeover-max} steps")
     d.add_argument("--takeover-max", type=non_negative_int, default=100)
     d.add_argument("--no-progress", action="store_true")
+    r = sub.add_parser("render", help="replay a demo folder in another observation mode")
+    r.add_argument("src")
+    r.add_argument("--obs-mode", choices=("state", "depth"), required=True)
+    r.add_argument("--out", type=output_dir, required=True)
+    r.add_argument("--workers", type=positive_int, default=1)
+    r.add_argument("--no-progress", action="store_true")
     st = sub.add_parser("stats", help="summarise a demo folder")
     st.add_argument("dir")
     args = parser.parse_args(argv)
@@ -63,6 +73,10 @@ def main(argv=None) -> int:
                              workers=args.workers, seed=args.seed, chunk=args.chunk, waypoint_obs=args.waypoint_obs,
                              learner=args.learner, takeover_max=args.takeover_max)
             summary = generate_demos(cfg, progress=not args.no_progress)
+        elif args.cmd == "render":
+            from .demo_render import render_demos
+
+            summary = render_demos(args.src, args.out, args.obs_mode, args.workers, progress=not args.no_progress)
         elif args.cmd == "stats":
             from .demos import summarize
 

@@ -1,6 +1,7 @@
 """Oracle demonstrations (`python -m hpd_rearrange.oracle demos`) as training data.
 
-`load_demos(folders, obs_space)` reads every chunk's trajectories — observations (T + 1 per key),
+`load_demos(folders, obs_space)` reads every chunk's trajectories — observations (T + 1 per key;
+depth images as float16),
 actions (T, 10), the task id — checking each observation key and shape against the policy's
 observation space (a mismatch names the file, the trajectory and the key). `DemoWindows` samples
 minibatches of windows: `seq_len` consecutive steps of one trajectory, time-major, with the
@@ -74,7 +75,8 @@ def load_demos(folders: list[str | Path], obs_space: gym.spaces.Dict, action_dim
                         if f"obs/{key}" not in g:
                             raise ValueError(f"{where}: observation {key!r} is missing (the demos were recorded "
                                              "with another obs_mode?)")
-                        arr = np.asarray(g[f"obs/{key}"], dtype=np.float32)
+                        # Depth images are kept as float16 (half the memory; ~1 mm at 2 m), state as float32.
+                        arr = np.asarray(g[f"obs/{key}"], dtype=np.float16 if len(space.shape) >= 2 else np.float32)
                         if arr.shape != (actions.shape[0] + 1, *space.shape):
                             raise ValueError(f"{where}: observation {key!r} has shape {arr.shape}, expected "
                                              f"({actions.shape[0] + 1}, {', '.join(map(str, space.shape))})")
@@ -196,5 +198,6 @@ class DemoWindows:
                       torch.from_numpy(mask), torch.from_numpy(starts), torch.from_numpy(tasks), torch.from_numpy(prev))
 
     def all_states(self) -> dict[str, torch.Tensor]:
-        """Every recorded observation (for the observation normaliser's statistics)."""
-        return {k: torch.from_numpy(np.concatenate([t.obs[k] for t in self.trajs])) for k in self.trajs[0].obs}
+        """Every recorded state vector (for the observation normaliser, which leaves images alone)."""
+        keys = [k for k, v in self.trajs[0].obs.items() if v.ndim == 2]
+        return {k: torch.from_numpy(np.concatenate([t.obs[k] for t in self.trajs])) for k in keys}
