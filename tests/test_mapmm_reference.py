@@ -23,6 +23,22 @@ def test_reference_solves_a_sample():
     assert [r["completed"] for r in recs] == [True, True], recs
     assert all(r["base_collisions"] <= 2 for r in recs)
     assert len(traces[0].base) == recs[0]["length"]
+    assert [r["goals_reached"] for r in recs] == [len(e.goals) for e in eps]  # every goal
+    assert all(sum(r["ik_failures_by_goal"].values()) == r["ik_failures"] for r in recs)
+
+
+def test_records_say_at_which_goal_a_policy_fails():
+    from hpd_rearrange.mapmm.evaluate import play_episodes
+
+    e = generate_episode("pick", 0, 21)
+    ep = type(e)(**{**e.__dict__, "task": "task1"})
+
+    def stand_still(obs, env):  # the arm alone cannot reach the object from the start
+        return torch.zeros(env.num_envs, env.action_dim)
+
+    (rec,) = play_episodes([ep], "task1", stand_still)
+    assert not rec["completed"] and rec["goals_reached"] == 0
+    assert rec["ik_failures"] > 0 and rec["ik_failures_by_goal"] == {"pick": rec["ik_failures"]}
 
 
 def test_astar_goes_around_a_wall():

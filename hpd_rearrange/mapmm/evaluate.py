@@ -3,7 +3,9 @@
 A policy is anything with `act(obs, env) -> (N, 2) action tensor` for a `MapMMVecEnv` playing
 fixed episodes on its main rows. `play_episodes` plays every episode once (rows run in parallel,
 `num_envs` at a time) and returns one record per episode: episode id, IK failures, base
-collisions, completed, length and return — the input of `metrics.episode_metrics`.
+collisions, completed, length and return — the input of `metrics.episode_metrics` — and, to see
+where a policy fails, the number of goals reached and the IK failures per goal it was working on
+(`ik_failures_by_goal`, e.g. {"door_open": 17, "pick": 3}).
 
 Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
 main task's id (`--stochastic` samples instead). The env and a deterministic policy are
@@ -24,7 +26,7 @@ import torch
 
 from .config import MapMMConfig
 from .env import MapMMVecEnv
-from .spec import MapEpisode
+from .spec import GOAL_NAMES, MapEpisode
 
 Policy = Callable[[dict[str, torch.Tensor], MapMMVecEnv], torch.Tensor]
 # The MapMMConfig fields that are the policy's interface rather than the evaluation protocol.
@@ -79,7 +81,10 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
         env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}, **overrides), episodes=chunk)
         obs = env.reset(seed=0)
         live = torch.ones(len(chunk), dtype=torch.bool)
+        rows = torch.arange(len(chunk))
+        by_goal: list[dict[str, int]] = [{} for _ in chunk]  # IK failures per goal the row was working on
         while live.any():
+            goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
             action = policy(obs, env)
             if action.shape != (len(chunk), env.action_dim):
                 raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected "
@@ -90,6 +95,9 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                     tr.grip.append(env.achieved_world()[r, :2].tolist())
             obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
             done = (term | trunc) & live
+            for r in (info["ik_failure"] & live).nonzero().flatten().tolist():
+                name = GOAL_NAMES[int(goal[r])]
+                by_goal[r][name] = by_goal[r].get(name, 0) + 1
             for r, tr in ((r, traces.get(start + r)) for r in range(len(chunk))):
                 if tr is not None and live[r]:
                     seen = info["final_obs"] if bool(done[r]) else obs
@@ -104,7 +112,9 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                                       "base_collisions": int(info["base_collisions"][r]),
                                       "completed": bool(info["success"][r]),
                                       "length": int(info["episode_length"][r]),
-                                      "return": round(float(info["episode_return"][r]), 4)}
+                                      "return": round(float(info["episode_return"][r]), 4),
+                                      "goals_reached": int(info["goal_index"][r]),
+                                      "ik_failures_by_goal": by_goal[r]}
                 if bar is not None:
                     bar.update(1)
             live &= ~done
