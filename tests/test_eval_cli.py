@@ -296,15 +296,15 @@ def test_leaderboard_table_from_stored_results_and_staleness(root, monkeypatch):
     table, status = leaderboard.regenerate(rerun="none")
     assert called == [] and status["random"] == "current" and status["oracle"] == "no result"
     md = table.read_text()
-    assert "| Random policy | 0.3 | 1.0 | 0.0 | reduced (1 seed (standard: 3)): easy 100/100, hard 200/200 " in md
-    assert "| Oracle | – | – | – | not evaluated yet (no result) |" in md
+    assert "| Random policy | none | 0.3 | 1.0 | 0.0 | reduced (1 seed (standard: 3)): easy 100/100, hard 200/200 " in md
+    assert "| Oracle | – | – | – | – | not evaluated yet (no result) |" in md
     assert "| SSD (Easy) + SPD (Hard) | 52 ± 1 | 76 ± 1 | 40 ± 2 |" in md  # the paper's rows, for reference
     # Re-running: the missing oracle row is evaluated, the current random row is not, the
     # checkpoint row is skipped (its file does not exist).
     table, status = leaderboard.regenerate(rerun="stale")
     assert called == ["oracle"] and status["oracle"] == "current"
     assert status["ssd"] == "checkpoint runs/ssd/last.pt not found"
-    assert "| Oracle | 52.0 ± 1.0 | 76.0 ± 1.0 | 40.0 ± 1.0 | standard: easy 100/100" in table.read_text()
+    assert "| Oracle | privileged simulator state (scripted) | 52.0 ± 1.0 | 76.0 ± 1.0 | 40.0 ± 1.0 | standard: easy 100/100" in table.read_text()
     assert leaderboard.regenerate(rerun="stale")[1]["oracle"] == "current" and called == ["oracle"]
     # A result on other split files is stale.
     doc["splits"]["hard"]["sha256"] = "f" * 64
@@ -313,3 +313,8 @@ def test_leaderboard_table_from_stored_results_and_staleness(root, monkeypatch):
     assert status["random"].startswith("stale: split hard sha256 ffffffffffff")
     row = leaderboard.LeaderboardRow(id="random", name="R", policy="random", seeds=3)
     assert "seeds [0] (row: 3)" in leaderboard.stale_reasons(row, doc, pins)
+    # The Observations column of checkpoint rows comes from the evaluated env's config.
+    ck = {"policy": {"kind": "checkpoint"}, "config": {"obs_mode": "state", "camera_size": 128, "waypoint_obs": True}}
+    assert leaderboard.observations(ck) == "state: privileged positions + path waypoint"
+    ck["config"].update(obs_mode="depth", waypoint_obs=False)
+    assert leaderboard.observations(ck).startswith("depth (head + arm, 128²)")
