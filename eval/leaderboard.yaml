@@ -32,3 +32,16 @@ rows:
       in git; rebuild it with `python -m hpd_rearrange.oracle demos --task main --num 100 --waypoint-obs --out
       demos/main` and `python -m hpd_rearrange.train --config bc_state "bc.demos=[demos/main]"
       bc.max_demos_per_folder=70 total_steps=1024000 log.run_dir=runs/bc_state_main`
+  - id: bc_depth
+    name: BC depth (70 main-task demos, reduced training)
+    policy: checkpoint
+    checkpoint: runs/bc_depth_main/checkpoints/last.pt
+    seeds: 1
+    episodes_limit: 25
+    note: behaviour cloning of the depth policy (ResNet18 with GroupNorm over head + arm depth 128x128, proprioception
+      and goal, no waypoint; the same 1-layer 256 LSTM, hindsight grasp labels and first 70 main-task demos as BC
+      state, 63 train + 7 held out) at a reduced budget - 500 updates of 4 x 32-step windows (64,000 demo steps; BC
+      state had 2,000 x 16 x 32), as far as 50 min of one CPU thread allowed. Reduced run (first 25 episodes of each
+      split, 1 seed). Rebuild it with `python -m hpd_rearrange.oracle render demos/main --obs-mode depth --out
+      demos/main_depth`, then `python -m hpd_rearrange.train --config bc_depth bc.max_demos_per_folder=70
+      bc.batch_sequences=4 total_steps=64000 bc.log_interval=100 log.checkpoint_every=1 log.run_dir=runs/bc_depth_main`

@@ -9,8 +9,8 @@ format with the new observations. The replay is checked, not trusted: after ever
 observation keys both modes share (joints, gripper, goal, object start, ...) must equal the
 recorded ones within `STATE_TOL`, and the episode must end in success where the recording did; a
 trajectory that does not reproduce is dropped and counted (`diverged`). Our per-step datasets
-(`stage_flags`, `relevance`, `expert_steps`) are copied over. Rendering costs a replay, not an
-expert's planning: for the main task about 10× less time than recording (README, Demonstrations).
+(`stage_flags`, `relevance`, `expert_steps`) are copied over. Rendering costs a replay, not the
+expert's planning (measured times: README, Demonstrations).
 
 Output chunks mirror the source's (`chunk_NNNNN.h5` / `.json`, written under temporary names and
 renamed when complete); running the command again renders only the chunks not yet there. A chunk
