@@ -12,8 +12,8 @@ rows:
     policy: oracle
     seeds: 3
     note: scripted expert (A* base path, IK arm with the roll-joint fallback, level shelf pick, magic grasp), the
-      expert of eval/certification/ (digest bde807313252a023); 3 seeds, 1 worker on the 2-core machine shared with
-      two map-based trainings. The seed changes no start state (the episode fixes it) and the expert samples
+      expert of eval/certification/ (digest bde807313252a023); 3 seeds, 1 worker, 2 h 31 min on the 2-core machine
+      shared with BC depth training and evaluation, demo rendering and a test run. The seed changes no start state (the episode fixes it) and the expert samples
       nothing, so the seeds differ only where the CPU physics is not bit-for-bit across processes
   - id: random
     name: Random policy
