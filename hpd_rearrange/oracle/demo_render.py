@@ -28,7 +28,16 @@ from pathlib import Path
 import numpy as np
 
 from ..io_utils import atomic_write_text
-from .demos import META, _InProcess, chunk_name, summarize
+from .demos import (
+    META,
+    _InProcess,
+    add_step_datasets,
+    clear_unfinished_chunks,
+    finish_chunk,
+    is_kept,
+    recording_env,
+    summarize,
+)
 
 STATE_TOL = 1e-4  # max |replayed − recorded| over the shared observation keys
 EXTRA_DATASETS = ("stage_flags", "relevance", "expert_steps")
@@ -47,13 +56,10 @@ def source_chunks(src: Path) -> list[Path]:
 
 def render_chunk(src_json: str, out: str, obs_mode: str) -> dict:
     """Replay one source chunk in `obs_mode` into `out`; returns its summary."""
-    import gymnasium as gym
     import h5py
     import torch
-    from mani_skill.utils.wrappers.record import RecordEpisode
 
     from ..envs.gym_env import HPDGymEnv
-    from ..envs.registration import BATCHED_ENV_IDS
 
     torch.set_num_threads(1)
     src_json, out = Path(src_json), Path(out)
@@ -63,14 +69,9 @@ def render_chunk(src_json: str, out: str, obs_mode: str) -> dict:
         raise ValueError(f"{src_json}: not a demo chunk of this tool (fields 'episodes' / 'hpd_rearrange' missing)")
     cfg = dict(ours["config"])
     c = int(ours["chunk"])
-    tmp = f".{chunk_name(c)}.tmp"
-    raw = gym.make(BATCHED_ENV_IDS[cfg["task"]], episodes=cfg["split"], obs_mode=obs_mode, episode_order="sequential",
-                   waypoint_obs=bool(cfg.get("waypoint_obs", False)), sim_backend="physx_cpu",
-                   render_backend="cpu").unwrapped
-    rec = RecordEpisode(raw, str(out), save_trajectory=True, trajectory_name=tmp, save_video=False,
-                        save_on_reset=False, record_env_state=True, source_type="motionplanning",
-                        source_desc=f"hpd_rearrange oracle expert (privileged, scripted), replayed in {obs_mode} "
-                                    f"from {src_json.parent.name}/{src_json.name}")
+    _, rec = recording_env(cfg["task"], cfg["split"], obs_mode, bool(cfg.get("waypoint_obs", False)), out, c,
+                           f"hpd_rearrange oracle expert (privileged, scripted), replayed in {obs_mode} "
+                           f"from {src_json.parent.name}/{src_json.name}")
     env = HPDGymEnv(rec)
     rendered, diverged, worst, t0 = [], [], 0.0, time.perf_counter()
     try:
@@ -94,30 +95,21 @@ def render_chunk(src_json: str, out: str, obs_mode: str) -> dict:
                 worst = max(worst, err)
                 rec.flush_trajectory(save=keep)
                 if keep:
-                    group = rec._h5_file[f"traj_{rec._episode_id}"]
-                    for d in EXTRA_DATASETS:
-                        if d in g:
-                            group.create_dataset(d, data=np.asarray(g[d]))
+                    add_step_datasets(rec, {d: np.asarray(g[d]) for d in EXTRA_DATASETS if d in g})
                     rendered.append(ep["episode_id"])
                 else:
                     diverged.append({"episode_id": ep["episode_id"], "max_state_error": err, "success": success})
     finally:
         env.close()
-    meta_path = out / f"{tmp}.json"
-    data = json.loads(meta_path.read_text())
     # The source's kept attempts are its episodes, in order; one that did not reproduce is not kept here.
     attempts = [dict(a) for a in ours["attempts"]]
-    kept_idx = [i for i, a in enumerate(attempts) if a.get("kept", a["success"])]
-    for i, ep in zip(kept_idx, meta["episodes"], strict=False):
+    for i, ep in zip([i for i, a in enumerate(attempts) if is_kept(a)], meta["episodes"], strict=False):
         attempts[i]["kept"] = ep["episode_id"] in rendered
     seconds = round(time.perf_counter() - t0, 1)
-    data["hpd_rearrange"] = {"chunk": c, "config": {**cfg, "obs_mode": obs_mode}, "attempts": attempts,
-                             "seconds": ours["seconds"],
-                             "rendered_from": {"chunk": str(src_json), "seconds": seconds, "rendered": len(rendered),
-                                               "diverged": diverged, "max_state_error": worst}}
-    atomic_write_text(meta_path, json.dumps(data, indent=1, default=str))
-    (out / f"{tmp}.h5").replace(out / f"{chunk_name(c)}.h5")
-    meta_path.replace(out / f"{chunk_name(c)}.json")
+    finish_chunk(out, c, {"chunk": c, "config": {**cfg, "obs_mode": obs_mode}, "attempts": attempts,
+                          "seconds": ours["seconds"],
+                          "rendered_from": {"chunk": str(src_json), "seconds": seconds, "rendered": len(rendered),
+                                            "diverged": diverged, "max_state_error": worst}})
     return {"chunk": c, "rendered": len(rendered), "diverged": len(diverged), "seconds": seconds,
             "max_state_error": worst}
 
@@ -136,8 +128,7 @@ def render_demos(src: str | Path, out: str | Path, obs_mode: str, workers: int =
     if first.get("obs_mode") == obs_mode:
         raise ValueError(f"{src}: already recorded in obs_mode {obs_mode!r}")
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".chunk_*.tmp.*"):
-        stale.unlink()
+    clear_unfinished_chunks(out)
     for p in sorted(out.glob("chunk_*.json")):
         there = json.loads(p.read_text()).get("hpd_rearrange", {})
         if "rendered_from" not in there or there["config"].get("obs_mode") != obs_mode:

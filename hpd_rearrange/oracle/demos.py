@@ -75,24 +75,61 @@ def chunk_name(c: int) -> str:
     return f"chunk_{c:05d}"
 
 
-def record_chunk(cfg: DemoConfig, c: int) -> dict:
-    """Record chunk c's attempts; returns its summary (written into the chunk's JSON too)."""
+def is_kept(attempt: dict) -> bool:
+    """Whether an attempt's trajectory is in its chunk (chunks from before `kept` existed: its success)."""
+    return attempt.get("kept", attempt["success"])
+
+
+def recording_env(task: str, split: str, obs_mode: str, waypoint_obs: bool, out: Path, c: int, source_desc: str):
+    """(raw task, RecordEpisode around it) writing chunk c under its temporary name in `out`."""
     import gymnasium as gym
-    import torch
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    from ..envs.gym_env import HPDGymEnv
     from ..envs.registration import BATCHED_ENV_IDS
+
+    raw = gym.make(BATCHED_ENV_IDS[task], episodes=split, obs_mode=obs_mode, episode_order="sequential",
+                   waypoint_obs=waypoint_obs, sim_backend="physx_cpu", render_backend="cpu").unwrapped
+    rec = RecordEpisode(raw, str(out), save_trajectory=True, trajectory_name=f".{chunk_name(c)}.tmp", save_video=False,
+                        save_on_reset=False, record_env_state=True, source_type="motionplanning",
+                        source_desc=source_desc)
+    return raw, rec
+
+
+def add_step_datasets(rec, datasets: dict[str, np.ndarray]) -> None:
+    """Our per-step datasets, added to the trajectory `rec` has just saved (RecordEpisode names the
+    group after its episode counter)."""
+    group = rec._h5_file[f"traj_{rec._episode_id}"]
+    for name, data in datasets.items():
+        group.create_dataset(name, data=data)
+
+
+def finish_chunk(out: Path, c: int, ours: dict) -> None:
+    """Chunk c is complete: add our block to ManiSkill's JSON, then rename both files into place."""
+    tmp = f".{chunk_name(c)}.tmp"
+    meta_path = out / f"{tmp}.json"
+    data = json.loads(meta_path.read_text())
+    data["hpd_rearrange"] = ours
+    atomic_write_text(meta_path, json.dumps(data, indent=1, default=str))
+    (out / f"{tmp}.h5").replace(out / f"{chunk_name(c)}.h5")
+    meta_path.replace(out / f"{chunk_name(c)}.json")
+
+
+def clear_unfinished_chunks(out: Path) -> None:
+    for stale in out.glob(".chunk_*.tmp.*"):
+        stale.unlink()  # chunks in progress when a previous run stopped
+
+
+def record_chunk(cfg: DemoConfig, c: int) -> dict:
+    """Record chunk c's attempts; returns its summary (written into the chunk's JSON too)."""
+    import torch
+
+    from ..envs.gym_env import HPDGymEnv
     from .expert import OracleExpert
 
     torch.set_num_threads(1)
     out = Path(cfg.out)
-    tmp = f".{chunk_name(c)}.tmp"
-    raw = gym.make(BATCHED_ENV_IDS[cfg.task], episodes=cfg.split, obs_mode=cfg.obs_mode, episode_order="sequential",
-                   waypoint_obs=cfg.waypoint_obs, sim_backend="physx_cpu", render_backend="cpu").unwrapped
-    rec = RecordEpisode(raw, str(out), save_trajectory=True, trajectory_name=tmp, save_video=False,
-                        save_on_reset=False, record_env_state=True, source_type="motionplanning",
-                        source_desc="hpd_rearrange oracle expert (privileged, scripted)")
+    raw, rec = recording_env(cfg.task, cfg.split, cfg.obs_mode, cfg.waypoint_obs, out, c,
+                             "hpd_rearrange oracle expert (privileged, scripted)")
     env = HPDGymEnv(rec)
     expert = OracleExpert(env)
     learner = None
@@ -129,28 +166,19 @@ def record_chunk(cfg: DemoConfig, c: int) -> dict:
                              "failure": None if success else (expert.failure if any(by_expert) else "learner")})
             rec.flush_trajectory(save=keep)
             if keep:
-                # RecordEpisode names the group after its episode counter; our per-step extras join it.
-                group = rec._h5_file[f"traj_{rec._episode_id}"]
-                group.create_dataset("stage_flags", data=np.asarray(flags, dtype=bool))
-                group.create_dataset("relevance", data=np.stack(rel))
-                group.create_dataset("expert_steps", data=np.asarray(by_expert, dtype=bool))
+                add_step_datasets(rec, {"stage_flags": np.asarray(flags, dtype=bool), "relevance": np.stack(rel),
+                                        "expert_steps": np.asarray(by_expert, dtype=bool)})
                 kept.append(k)
     finally:
         env.close()
-    # The chunk is complete: add our summary to ManiSkill's JSON, then rename both files.
-    meta_path = out / f"{tmp}.json"
-    data = json.loads(meta_path.read_text())
-    data["hpd_rearrange"] = {"chunk": c, "config": asdict(cfg), "attempts": attempts,
-                             "seconds": round(time.perf_counter() - t0, 1)}
-    atomic_write_text(meta_path, json.dumps(data, indent=1, default=str))
-    (out / f"{tmp}.h5").replace(out / f"{chunk_name(c)}.h5")
-    meta_path.replace(out / f"{chunk_name(c)}.json")
-    return {"chunk": c, "kept": len(kept), "attempts": len(attempts), "seconds": data["hpd_rearrange"]["seconds"]}
+    seconds = round(time.perf_counter() - t0, 1)
+    finish_chunk(out, c, {"chunk": c, "config": asdict(cfg), "attempts": attempts, "seconds": seconds})
+    return {"chunk": c, "kept": len(kept), "attempts": len(attempts), "seconds": seconds}
 
 
 def _chunk_summary(path: Path) -> dict:
     d = json.loads(path.read_text())["hpd_rearrange"]
-    kept = sum(a.get("kept", a["success"]) for a in d["attempts"])
+    kept = sum(is_kept(a) for a in d["attempts"])
     return {"chunk": d["chunk"], "kept": kept, "attempts": len(d["attempts"]), "seconds": d["seconds"],
             "config": d["config"]}
 
@@ -176,8 +204,7 @@ def generate_demos(cfg: DemoConfig, progress: bool = True) -> dict:
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".chunk_*.tmp.*"):
-        stale.unlink()  # chunks in progress when a previous run stopped
+    clear_unfinished_chunks(out)
     done = existing_chunks(out, cfg)
     kept = sum(s["kept"] for s in done.values())
     bar = tqdm(total=cfg.num, initial=min(kept, cfg.num), desc=f"demos {cfg.task}", disable=not progress)
@@ -228,7 +255,7 @@ def summarize(out: Path) -> dict:
         attempts += d["hpd_rearrange"]["attempts"]
         seconds += d["hpd_rearrange"]["seconds"]
         files.append(p.with_suffix(".h5").name)
-    ok = [a for a in attempts if a.get("kept", a["success"])]  # a learner-only success is not kept
+    ok = [a for a in attempts if is_kept(a)]  # a learner-only success is not kept
     failures: dict[str, int] = {}
     for a in attempts:
         if not a["success"]:
