@@ -212,6 +212,8 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     import numpy as np
 
     fig, axes = plt.subplots(2, len(TASKS), figsize=(5.2 * len(TASKS), 6.6), squeeze=False)
+    # one colour per method in every panel, whichever methods a panel has yet
+    colour = {m: f"C{i}" for i, m in enumerate(TAB1_METHODS)}
     drawn = False
     for j, task in enumerate(TASKS):
         for m, label in TAB1_METHODS.items():
@@ -225,8 +227,8 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
             seen = ~np.isnan(succ).all(0)  # before the first finished main episode there is no rate
             steps, succ = steps[seen], succ[:, seen]
             mu, sd = np.nanmean(succ, 0), np.nanstd(succ, 0)
-            axes[0][j].plot(steps, mu, label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")
-            axes[0][j].fill_between(steps, mu - sd, mu + sd, alpha=0.2)
+            axes[0][j].plot(steps, mu, color=colour[m], label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")
+            axes[0][j].fill_between(steps, mu - sd, mu + sd, color=colour[m], alpha=0.2)
             ik = [np.asarray(c["episode_stats"].get("ik_failures", []), dtype=float) for c in cs]
             ik = [a for a in ik if a.size]
             if ik:
@@ -235,7 +237,7 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
                 # smooth over IK_WINDOW points (~32k steps with the shipped configs)
                 w = min(IK_WINDOW, k)
                 vals = np.stack([np.convolve(a[:k, 1], np.ones(w) / w, mode="valid") for a in ik])
-                axes[1][j].plot(ik[0][w - 1:k, 0], vals.mean(0), label=label)
+                axes[1][j].plot(ik[0][w - 1:k, 0], vals.mean(0), color=colour[m], label=label)
         axes[0][j].set_title(f"{task_label(task)}: main-task success while training")
         axes[0][j].set_ylim(-0.02, 1.02)
         axes[0][j].set_ylabel("success (last 100 episodes)")
