@@ -138,3 +138,79 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
     doc = json.loads((tmp_path / "out" / "tables.json").read_text())
     assert doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][0] != doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][1]
     assert "## Notes\n\ntuned nothing" in (tmp_path / "out" / "TABLES.md").read_text()
+
+
+def test_state_controls_plan_isolates_one_thing_per_control():
+    from hpd_rearrange.config import load_config
+    from hpd_rearrange.train.__main__ import resolve_config
+    from hpd_rearrange.train.config import TrainConfig
+
+    runs = plan("ssd_state", [0, 1, 2])
+    assert [r.name for r in runs[:3]] == ["state_ssd_s0", "state_lambda0_s0", "state_e2e_s0"] and len(runs) == 9
+    over = runs[4].train_overrides("d", None)
+    assert "env.seed=1" in over and "seed=1" in over and not any(o.startswith("mapmm.") for o in over)
+    cfg = {r.config: load_config(TrainConfig, resolve_config(r.config)) for r in runs[:3]}
+    ssd, lam0, e2e = cfg["ssd_state"], cfg["ssd_state_lambda0"], cfg["ssd_state_e2e"]
+    assert ssd.ssd.enabled and ssd.ssd.coef == 0.05 and not lam0.ssd.enabled and not e2e.ssd.enabled
+    assert lam0.env.tasks == ssd.env.tasks and e2e.env.tasks == {"main": sum(ssd.env.tasks.values())}
+    for c in (lam0, e2e):  # everything else equal: network, learner, budget, episodes, observations
+        assert (c.policy, c.ppo, c.total_steps, c.env.difficulty, c.env.waypoint_obs, c.env.obs_mode) == (
+            ssd.policy, ssd.ppo, ssd.total_steps, ssd.env.difficulty, ssd.env.waypoint_obs, ssd.env.obs_mode)
+
+
+@pytest.mark.sim
+def test_a_benchmark_run_is_trained_scored_on_the_easy_split_and_reported(tmp_path):
+    from hpd_rearrange.experiments.state_report import write_state_report
+    from tests.test_eval_checkpoint import TINY as TOY
+
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    toy = tuple(o for o in TOY if not o.startswith("total_steps")) + ("env.waypoint_obs=false", "ppo.num_minibatches=1", "total_steps=8")
+    runs = [RunSpec(f"state_{m}_s0", c, toy, 0, ("main",), system="bench")
+            for m, c in (("ssd", "ssd_state"), ("e2e", "ssd_state_e2e"))]
+    q = Queue(runs, paths, {"state_ssd_s0": "SSD, λ = 0.05"}, eval_num=2, eval_max_steps=3, log=open(os.devnull, "w"))
+    assert q.run() == 0
+    doc = json.loads(paths.result(runs[0], "main").read_text())
+    assert doc["name"] == "SSD, λ = 0.05" and doc["config"]["splits"] == ["easy"]
+    assert doc["summary"]["easy"]["episodes"] == 2 and doc["policy"]["checkpoint"]["step"] == 8
+    assert sorted(p.name for p in (paths.results / runs[0].name).iterdir()) == ["curve.json", "main.json"]
+    t = write_state_report(paths.results, tmp_path / "out", [0, 1, 2], notes="nothing tuned")
+    assert list(t) == ["ssd", "e2e"] and len(t["ssd"]["seeds"]) == 1
+    md = (tmp_path / "out" / "TABLE.md").read_text()
+    assert "| SSD, λ = 0.05 | 1 | 0.0 |" in md and "first 2 episodes of the easy" in md and "nothing tuned" in md
+    assert (tmp_path / "out" / "curves.png").stat().st_size > 1000
+    js = json.loads((tmp_path / "out" / "table.json").read_text())
+    assert js["label"].startswith("state mode") and len(js["methods"]["e2e"]["seeds"][0]["checkpoint_sha256"]) == 64
+
+
+def test_state_report_means_over_seeds(tmp_path):
+    from hpd_rearrange.experiments.plan import state_run
+    from hpd_rearrange.experiments.state_report import build, markdown
+
+    def fake(name, success, picked):
+        stat = lambda v: {"mean": v, "std": None, "per_seed": [v]}  # noqa: E731
+        easy = {"episodes": 50, "success": stat(success),
+                "stages": {k: stat(picked if k == "picked" else 0.0) for k in ("reached_object", "opened", "picked",
+                                                                               "placed", "reached_goal")},
+                "per_episode": {k: stat(1.0) for k in ("base_collisions", "arm_collisions", "drops")}}
+        doc = {"summary": {"easy": easy}, "code": {"git_commit": "x"},
+               "policy": {"checkpoint": {"step": 100, "sha256": "0" * 64, "config": {"seed": name}}}}
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "main.json").write_text(json.dumps(doc))
+        (tmp_path / name / "curve.json").write_text(json.dumps(
+            {"step": [1, 2], "success": {"main": [0.0, success / 100], "pick": [None, 0.5]},
+             "return": {"main": [-1.0, 1.0]}, "episode_stats": {}}))
+
+    fake(state_run("ssd", 0).name, 10.0, 30.0)
+    fake(state_run("ssd", 1).name, 20.0, 50.0)
+    fake(state_run("lambda0", 0).name, 0.0, 10.0)
+    t = build(tmp_path, [0, 1, 2])
+    assert t["ssd"]["success"]["mean"] == 15.0 and t["ssd"]["picked"]["std"] == pytest.approx(14.142, abs=1e-3)
+    assert t["ssd"]["train_success_end"]["pick"]["mean"] == 0.5  # None (no finished episode yet) is skipped
+    md = markdown(t, [0, 1, 2])
+    assert "| SSD, λ = 0.05 | 2 | 15.0 ± 7.1 | 0.0 ± 0.0 | 0.0 ± 0.0 | 40.0 ± 14.1 |" in md
+    assert "| Multi-task, λ = 0 | 1 | 0.0 | 0.0 | 0.0 | 10.0 |" in md and "End-to-end" not in md
+    (tmp_path / state_run("e2e", 0).name).mkdir()
+    (tmp_path / state_run("e2e", 0).name / "main.json").write_text("{not json")
+    (tmp_path / state_run("e2e", 0).name / "curve.json").write_text("{}")
+    with pytest.raises(ValueError, match="main.json: not valid JSON"):
+        build(tmp_path, [0])

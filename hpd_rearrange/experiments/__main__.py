@@ -1,14 +1,18 @@
 """python -m hpd_rearrange.experiments {run,report,list}
 
-  run {tab1,tab2,tab4} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
+  run {tab1,tab2,tab4,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
       Train and evaluate every run of the table (plan.py) that is not done yet: finished runs
       are never redone, stopped ones continue from their last checkpoint (--resume is the
       default behaviour and may be given for clarity). SIGINT / SIGTERM stop the trainings at a
-      checkpoint; the same command continues.
-  report [--seeds 3] [--out eval/mapmm]
-      TABLES.md, tables.json and curves.png from the stored results (eval/mapmm/results);
-      eval/mapmm/table_notes.md, if present, becomes the Notes section.
-  list {tab1,tab2,tab4} [--seeds 3]
+      checkpoint; the same command continues. tab1, tab2 and tab4 are the map-based system's
+      tables (results in eval/mapmm/results); ssd_state is issue 12's controls on the benchmark
+      (state mode, reduced scale; results in eval/experiments/ssd_state/results).
+  report [mapmm|ssd_state] [--seeds 3] [--out DIR]
+      mapmm (the default): TABLES.md, tables.json and curves.png from the stored results, into
+      eval/mapmm; eval/mapmm/table_notes.md, if present, becomes the Notes section.
+      ssd_state: TABLE.md, table.json and curves.png into eval/experiments/ssd_state (its
+      notes.md, if present, becomes the Notes section).
+  list {tab1,tab2,tab4,ssd_state} [--seeds 3]
       The table's runs and their state (trained / evaluated / checkpoint step).
 
 Bad arguments: one `error:` line, exit 2.
@@ -20,10 +24,12 @@ import sys
 from pathlib import Path
 
 from ..io_utils import CliParser, cli_error, data_root, positive_int
-from .plan import TAB1_METHODS, TABLES, plan
+from .plan import STATE_METHODS, TAB1_METHODS, TABLES, plan
 
 
-def _results_root() -> Path:
+def _results_root(table: str) -> Path:
+    if table == "ssd_state":
+        return data_root() / "eval" / "experiments" / "ssd_state" / "results"
     return data_root() / "eval" / "mapmm" / "results"
 
 
@@ -32,7 +38,9 @@ def _labels(runs) -> dict[str, str]:
     out = {}
     for r in runs:
         method = r.name.split("_")[0]
-        if r.prior is not None or "_wo_" in r.name:
+        if r.system == "bench":
+            out[r.name] = STATE_METHODS[r.name.split("_")[1]][1]
+        elif r.prior is not None or "_wo_" in r.name:
             out[r.name] = r.name
         else:
             out[r.name] = TAB1_METHODS.get(method, r.name)
@@ -50,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--root", default="runs/experiments")
     r.add_argument("--results", default=None, help="default: eval/mapmm/results")
     rep = sub.add_parser("report")
+    rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "ssd_state"))
     rep.add_argument("--seeds", type=positive_int, default=3)
     rep.add_argument("--out", default=None, help="default: eval/mapmm")
     rep.add_argument("--results", default=None)
@@ -59,9 +68,17 @@ def main(argv: list[str] | None = None) -> int:
     ls.add_argument("--root", default="runs/experiments")
     ls.add_argument("--results", default=None)
     args = p.parse_args(argv)
-    results = Path(args.results) if args.results else _results_root()
+    results = Path(args.results) if args.results else _results_root(args.table)
     seeds = list(range(args.seeds))
     try:
+        if args.cmd == "report" and args.table == "ssd_state":
+            from .state_report import write_state_report
+
+            out = Path(args.out) if args.out else results.parent
+            notes_file = out / "notes.md"
+            write_state_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "")
+            print(f"wrote {out / 'TABLE.md'}, {out / 'table.json'} and {out / 'curves.png'}")
+            return 0
         if args.cmd == "report":
             from .report import write_report
 

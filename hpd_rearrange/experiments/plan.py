@@ -13,6 +13,12 @@ evaluation tasks it is scored on. Seeds set both the learner (`seed`) and the en
 - **tab4**: N²M²+SSD on Task 2 without one sub-skill at a time — its envs go to the main task (64
   envs stay 64) and it is dropped from the distillation — scored on Task 2; "all sub-skills" is
   tab1's Task 2 SSD run.
+
+And one table on the benchmark itself (issue 12's controls, state mode, reduced scale):
+
+- **ssd_state**: SSD (λ = 0.05), the same multi-task loop with λ = 0, and end-to-end PPO on the
+  main task alone (`configs/ssd_state*.yaml`, one budget), scored on the main task's easy split
+  by `python -m hpd_rearrange.eval`.
 """
 
 from __future__ import annotations
@@ -21,11 +27,14 @@ from dataclasses import dataclass
 
 from ..contract import MAPMM_SUBSKILLS
 
-TABLES = ("tab1", "tab2", "tab4")
+MAP_TABLES = ("tab1", "tab2", "tab4")
+TABLES = (*MAP_TABLES, "ssd_state")
 TASKS = ("task1", "task2")
 OTHER = {"task1": "task2", "task2": "task1"}
 FINETUNE = {"rl": "RL", "rl_kl": "RL&KL", "spd": "SPD"}
 TAB1_METHODS = {"e2e": "End-to-End MM", "n2m2": "N²M²", "ssd": "N²M² + SSD"}
+STATE_METHODS = {"ssd": ("ssd_state", "SSD, λ = 0.05"), "lambda0": ("ssd_state_lambda0", "Multi-task, λ = 0"),
+                 "e2e": ("ssd_state_e2e", "End-to-end PPO (main task only)")}
 SUBSKILL_LABELS = {"navigate": "navigation", "avoid": "obstacle avoidance", "pick": "picking", "place": "placing",
                    "open": "opening"}
 
@@ -38,9 +47,11 @@ class RunSpec:
     seed: int
     eval_tasks: tuple[str, ...]
     prior: str | None = None  # name of the run whose last checkpoint is the fine-tuning prior
+    system: str = "mapmm"  # "mapmm": scored by `mapmm eval`; "bench": by `python -m hpd_rearrange.eval`
 
     def train_overrides(self, run_dir: str, prior_checkpoint: str | None) -> list[str]:
-        out = [*self.overrides, f"seed={self.seed}", f"mapmm.seed={self.seed}", f"log.run_dir={run_dir}",
+        env_seed = "mapmm.seed" if self.system == "mapmm" else "env.seed"
+        out = [*self.overrides, f"seed={self.seed}", f"{env_seed}={self.seed}", f"log.run_dir={run_dir}",
                "log.progress=false"]
         if self.prior is not None:
             if prior_checkpoint is None:
@@ -73,6 +84,10 @@ def tab4_run(dropped: str, seed: int) -> RunSpec:
                    (f"mapmm.tasks={mix}", f"ssd.subskills=[{', '.join(keep)}]"), seed, ("task2",))
 
 
+def state_run(method: str, seed: int) -> RunSpec:
+    return RunSpec(f"state_{method}_s{seed}", STATE_METHODS[method][0], (), seed, ("main",), system="bench")
+
+
 def plan(table: str, seeds: list[int]) -> list[RunSpec]:
     """The table's runs (with the runs they depend on first), in a useful order: seed by seed, so
     that a stopped queue has whole rows of early seeds."""
@@ -82,6 +97,8 @@ def plan(table: str, seeds: list[int]) -> list[RunSpec]:
     for s in seeds:
         if table == "tab1":
             runs += [tab1_run(m, t, s) for t in TASKS for m in ("ssd", "n2m2", "e2e")]
+        elif table == "ssd_state":
+            runs += [state_run(m, s) for m in STATE_METHODS]
         elif table == "tab2":
             runs += [tab1_run("ssd", t, s) for t in TASKS]
             runs += [tab2_run(m, src, s) for src in TASKS for m in FINETUNE]

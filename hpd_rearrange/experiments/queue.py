@@ -4,8 +4,9 @@ Each run of the plan goes through two steps, each skipped when its output exists
 1. train — `python -m hpd_rearrange.train --config C overrides` in <root>/<run>; a folder with a
    checkpoint continues with `--resume` (a killed run goes on from its last checkpoint); a run
    whose summary says it reached total_steps is never trained again;
-2. evaluate — `python -m hpd_rearrange.mapmm eval` of its last checkpoint on each evaluation task,
-   into <results>/<run>/<task>.json, plus <results>/<run>/curve.json (the training curve, small):
+2. evaluate — `python -m hpd_rearrange.mapmm eval` of its last checkpoint on each evaluation task
+   (benchmark runs: `python -m hpd_rearrange.eval` on the easy split, `BENCH_EPISODES` episodes,
+   1 seed), into <results>/<run>/<task>.json, plus <results>/<run>/curve.json (the training curve, small):
    the results folder (eval/mapmm/results) is what the report reads and what the repository keeps;
    checkpoints stay in <root>.
 Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
@@ -17,6 +18,7 @@ next `run` continues where it stopped.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -95,21 +97,42 @@ def compact_curve(run_dir: Path) -> dict:
     return out
 
 
-def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executable, num: int | None = None) -> None:
-    """Score the run's last checkpoint on each evaluation task (all episodes, or the first `num`)."""
+def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executable, num: int | None = None,
+             max_steps: int | None = None) -> None:
+    """Score the run's last checkpoint on each evaluation task (all episodes, or the first `num`;
+    `max_steps` shortens a benchmark episode: tests)."""
     out = paths.results / run.name
     for task in run.eval_tasks:
         if paths.result(run, task).is_file():
             continue
-        cmd = [python, "-m", "hpd_rearrange.mapmm", "eval", "--task", task, "--checkpoint",
-               str(paths.checkpoint(run)), "--name", label, "--out-dir", str(out), *(["--num", str(num)] if num else [])]
+        cmd = _eval_command(paths, run, task, label, python, num, max_steps)
         r = subprocess.run(cmd, stdout=subprocess.DEVNULL)
         if r.returncode != 0:
             raise RuntimeError(f"evaluation of {run.name} on {task} failed (exit {r.returncode}): {' '.join(cmd)}")
+        if run.system == "bench":
+            folder = out / f"{task}_eval"
+            (folder / "results.json").replace(paths.result(run, task))
+            shutil.rmtree(folder)  # results.md: the report writes the tables
         md = out / f"{task}.md"
         if md.exists():
             md.unlink()  # the report writes the tables; keep the records only
     atomic_write_text(paths.curve(run), json.dumps(compact_curve(paths.run_dir(run))) + "\n")
+
+
+BENCH_EPISODES = 50  # first episodes of the easy split a benchmark run is scored on
+
+
+def _eval_command(paths: Paths, run: RunSpec, task: str, label: str, python: str, num: int | None,
+                  max_steps: int | None = None) -> list[str]:
+    out = paths.results / run.name
+    if run.system == "mapmm":
+        return [python, "-m", "hpd_rearrange.mapmm", "eval", "--task", task, "--checkpoint", str(paths.checkpoint(run)),
+                "--name", label, "--out-dir", str(out), *(["--num", str(num)] if num else [])]
+    # the evaluator resumes from <folder>/.partial.jsonl, so a stopped queue keeps finished episodes
+    return [python, "-m", "hpd_rearrange.eval", "--task", task, "--checkpoint", str(paths.checkpoint(run)),
+            "--name", label, "--splits", "easy", "--seeds", "1", "--episodes-limit", str(num or BENCH_EPISODES),
+            "--workers", "1", "--no-progress", "--out", str(out / f"{task}_eval"),
+            *(["--max-steps", str(max_steps)] if max_steps else [])]
 
 
 def _named(runs: list[RunSpec], name: str) -> RunSpec:
@@ -126,6 +149,7 @@ class Queue:
     labels: dict[str, str]
     parallel: int = 1
     eval_num: int | None = None  # evaluate on the first N episodes only (tests)
+    eval_max_steps: int | None = None  # benchmark runs: a shorter episode horizon (tests)
     log: object = sys.stderr
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _stop: int | None = None
@@ -213,4 +237,5 @@ class Queue:
         if evaluated(self.paths, run):
             return
         self._say(f"{run.name}: evaluating on {', '.join(run.eval_tasks)}")
-        evaluate(self.paths, run, self.labels.get(run.name, run.name), num=self.eval_num)
+        evaluate(self.paths, run, self.labels.get(run.name, run.name), num=self.eval_num,
+                 max_steps=self.eval_max_steps)
