@@ -156,7 +156,7 @@ def plot(results: Path, seeds: list[int], path: Path) -> bool:
         if not curves:
             continue
         drawn = True
-        for ax, (key, task, _) in zip(axes.flat, panels):
+        for ax, (key, task, _) in zip(axes.flat, panels, strict=True):
             steps, vals = _stack(curves, key, task)
             if steps is None:
                 continue
@@ -167,7 +167,7 @@ def plot(results: Path, seeds: list[int], path: Path) -> bool:
     if not drawn:
         plt.close(fig)
         return False
-    for ax, (key, _, title) in zip(axes.flat, panels):
+    for ax, (key, _, title) in zip(axes.flat, panels, strict=True):
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("last 100 episodes" if key == "success" else "mean of last 100 episodes")
