@@ -9,7 +9,7 @@ its peak RSS is its own and a first-frame shader compilation (~3.5 s) never land
 | floor | the raw floor: on the scene of the `ours` env, 5 physics substeps + `update_render` + both cameras' `take_picture` / `get_picture` straight through SAPIEN, no Python of ours or ManiSkill's |
 | ours | `HPDRearrange-v0`, `depth` mode, both cameras 128×128 (`make_env`) |
 | ours-state | the same task in `state` mode (no cameras) |
-| learner-env, -ours, -sb3 | the `make train` setting (state mode, 6 instances, one process): the vector env alone; our recurrent PPO loop, with the env's share of its wall time; sb3-contrib's RecurrentPPO on the same env (`bench_learner.py`) |
+| learner-env, -ours, -sb3 | the `make train` setting (configs/default.yaml: state mode with the waypoint, 8 instances, one process): the vector env alone; our recurrent PPO loop, with the env's share of its wall time; sb3-contrib's RecurrentPPO on the same env (`bench_learner.py`) |
 | mapmm-<N>envs | the map-based system's batched kinematic vector env (`hpd_rearrange/mapmm`), Task 1 main rows, N = 64 and 256 envs in one process, one torch thread, random base commands, auto-resets included |
 | vec-<mode>-1w, -2w, -2w-balanced | the multi-task vector env (default task mix, 6 instances) with 1 worker process, with 2 (slots dealt round-robin), and with 2 whose slots are dealt by `balanced_slots` on the step times measured in the 1-worker warm-up; the three alternate in rounds in one process (`--only vec-state` / `vec-depth`) |
 

@@ -1,16 +1,17 @@
 """Learner throughput: the environments alone, our training loop, and sb3-contrib's RecurrentPPO,
 on the same task mix in one run (`python -m hpd_rearrange.bench --only learner`).
 
-Three timings of the `make train` setting (state mode, the default six instances in one
-process, the default policy), each after an untimed warm-up update:
+Three timings of the `make train` setting (configs/default.yaml: state mode with the waypoint,
+eight instances in one process, its 1×256-LSTM policy), each after an untimed warm-up update:
 
 - **env**: the vector env stepped with uniform random actions, nothing else;
 - **ours**: our recurrent PPO loop (`RolloutCollector.collect` + `RecurrentPPO.update`, what
   `Trainer.run` does minus logging and checkpoints); the env's share of its wall time is measured
   by timing every `env.step`, and the rest is the learner's overhead;
 - **sb3**: sb3-contrib's `RecurrentPPO` (`MultiInputLstmPolicy`) on the same env through a
-  `VecEnv` adapter, as close to our settings as its API allows: 128-step rollouts, 2 epochs of 2
-  minibatches, one 2-layer 512-unit LSTM shared by actor and critic (no critic LSTM of its own).
+  `VecEnv` adapter, as close to our settings as its API allows: the same rollout length, epochs,
+  minibatches and LSTM size (read from the config), one LSTM shared by actor and critic (no critic
+  LSTM of its own).
   Its policy flattens the observation dict straight into the LSTM; ours puts a 256-256 MLP before
   it, so ours does slightly more work per step. sb3-contrib is a benchmark-only extra
   (`pip install -e '.[bench]'`); without it the row says so.
@@ -32,10 +33,11 @@ WARMUP_UPDATES = 1
 
 def _config(updates: int):
     from .config import load_config
+    from .train.__main__ import DEFAULT_CONFIG, resolve_config
     from .train.config import TrainConfig
 
     run_dir = tempfile.mkdtemp(prefix="hpd_bench_learner_")
-    cfg = load_config(TrainConfig, None, ["log.progress=false", "log.tensorboard=false", "torch_threads=1",
+    cfg = load_config(TrainConfig, resolve_config(DEFAULT_CONFIG), ["log.progress=false", "log.tensorboard=false", "torch_threads=1",
                                           f"log.run_dir={run_dir}"])
     n = sum(cfg.env.tasks.values())
     cfg.total_steps = (updates + WARMUP_UPDATES) * n * cfg.ppo.rollout_steps

@@ -20,7 +20,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 TINY = ["env_kind=toy", "policy.hidden_size=16", "policy.num_layers=1", "policy.state_mlp=[16]",
         "ppo.rollout_steps=8", "env.tasks={main: 2, pick: 1, open: 1}", "log.progress=false",
-        "log.tensorboard=false"]
+        "log.tensorboard=false", "env.waypoint_obs=false"]  # the CLI's default.yaml observes the waypoint
 
 
 @pytest.fixture(autouse=True)

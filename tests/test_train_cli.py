@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STEPS_PER_UPDATE = 32  # TINY: 8 steps × 4 envs
 SAC_TINY = ["algo=sac", "env_kind=toy", "env.tasks={navigate: 4}", "sac.hidden=[16]", "sac.batch_size=16",
             "sac.learning_starts=32", "sac.log_interval=10", "log.progress=false", "log.tensorboard=false",
-            "total_steps=160"]
+            "total_steps=160", "env.waypoint_obs=false"]
 
 
 @pytest.fixture(autouse=True)

@@ -1,7 +1,7 @@
 """python -m hpd_rearrange.train [--config NAME|PATH] [--resume CHECKPOINT] [key.sub=value ...]
 
-With no arguments: the CPU-sized SSD run of `TrainConfig`'s defaults (state mode, the
-simulator's easy training episodes). `--config ssd_easy` reads configs/ssd_easy.yaml;
+With no --config: configs/default.yaml, a few-minute SSD run in state mode on the simulator's
+easy training episodes (`DEFAULT_CONFIG`). `--config ssd_easy` reads configs/ssd_easy.yaml;
 `key.sub=value` overrides any field (`ppo.lr=1e-4 env.workers=2`). `--resume` continues a run
 from its checkpoint with the checkpoint's config (overrides still apply on top).
 Multi-process: `torchrun --nproc_per_node=K -m hpd_rearrange.train ...` (DD-PPO).
@@ -28,6 +28,9 @@ from .checkpoint import CheckpointError, field, load_checkpoint, progress
 from .config import TrainConfig
 
 
+DEFAULT_CONFIG = "default"  # configs/default.yaml: what `make train` runs
+
+
 def resolve_config(name: str) -> Path:
     """A path as given, or a bare name looked up as configs/<name>.yaml: in the working
     directory, else in the repository (or HPD_DATA_ROOT) the package belongs to."""
@@ -52,7 +55,7 @@ class Args:
 def parse_args(argv: list[str] | None = None) -> Args:
     parser = argparse.ArgumentParser(prog="python -m hpd_rearrange.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", help="configs/NAME.yaml or a YAML path (default: the built-in CPU SSD run)")
+    parser.add_argument("--config", help="configs/NAME.yaml or a YAML path (default: configs/default.yaml, a few-minute CPU SSD run)")
     parser.add_argument("--resume", help="checkpoint to continue from (its config is used)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
     parser.add_argument("overrides", nargs="*", help="key.sub=value overrides")
@@ -65,7 +68,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         resumed_at = progress(args.resume, ckpt)
         cfg = load_config(TrainConfig, None, args.overrides, base=field(args.resume, ckpt, "config"))
     else:
-        cfg = load_config(TrainConfig, resolve_config(args.config) if args.config else None, args.overrides)
+        cfg = load_config(TrainConfig, resolve_config(args.config or DEFAULT_CONFIG), args.overrides)
     return Args(cfg, args.resume, args.print_config, resumed_at)
 
 
