@@ -27,7 +27,6 @@ from ..io_utils import data_root
 from .checkpoint import CheckpointError, field, load_checkpoint, progress
 from .config import TrainConfig
 
-
 DEFAULT_CONFIG = "default"  # configs/default.yaml: what `make train` runs
 
 
