@@ -131,7 +131,7 @@ def _eval_command(paths: Paths, run: RunSpec, task: str, label: str, python: str
     # the evaluator resumes from <folder>/.partial.jsonl, so a stopped queue keeps finished episodes
     return [python, "-m", "hpd_rearrange.eval", "--task", task, "--checkpoint", str(paths.checkpoint(run)),
             "--name", label, "--splits", "easy", "--seeds", "1", "--episodes-limit", str(num or BENCH_EPISODES),
-            "--workers", "1", "--no-progress", "--out", str(out / f"{task}_eval"),
+            "--workers", "2", "--no-progress", "--out", str(out / f"{task}_eval"),
             *(["--max-steps", str(max_steps)] if max_steps else [])]
 
 
