@@ -45,3 +45,24 @@ rows:
       split, 1 seed). Rebuild it with `python -m hpd_rearrange.oracle render demos/main --obs-mode depth --out
       demos/main_depth`, then `python -m hpd_rearrange.train --config bc_depth bc.max_demos_per_folder=70
       bc.batch_sequences=4 total_steps=64000 bc.log_interval=100 log.checkpoint_every=1 log.run_dir=runs/bc_depth_main`
+  - id: ssd_state
+    name: SSD state (privileged state + waypoint, 150k steps)
+    policy: checkpoint
+    checkpoint: runs/experiments/state_ssd_s0/checkpoints/last.pt
+    seeds: 1
+    episodes_limit: 25
+    note: recurrent PPO + SSD (lambda = 0.05), configs/ssd_state.yaml - the main task x4 and one instance of each
+      sub-skill, state mode with the privileged waypoint, 1x256 LSTM, 150k environment steps on the easy training
+      episodes (training seed 0 of issue 12's controls, eval/experiments/ssd_state). Reduced run (first 25 episodes
+      of each split, 1 seed). The checkpoint is not in git; rebuild it with `python -m hpd_rearrange.experiments
+      run ssd_state --seeds 1`
+  - id: ssd_depth
+    name: SSD depth (reduced training)
+    policy: checkpoint
+    checkpoint: runs/ssd_depth_s0/checkpoints/last.pt
+    seeds: 1
+    episodes_limit: 10
+    note: configs/ssd_depth.yaml - ssd_state's setting on head + arm depth through ResNet18 (GroupNorm), no
+      waypoint, stopped early on the 2-core CPU machine (its step count is in the results). Reduced run (first 10
+      episodes of each split, 1 seed). Rebuild with `python -m hpd_rearrange.train --config ssd_depth
+      log.run_dir=runs/ssd_depth_s0`, stopped with Ctrl-C where wanted

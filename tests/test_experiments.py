@@ -207,8 +207,8 @@ def test_state_report_means_over_seeds(tmp_path):
     assert t["ssd"]["success"]["mean"] == 15.0 and t["ssd"]["picked"]["std"] == pytest.approx(14.142, abs=1e-3)
     assert t["ssd"]["train_success_end"]["pick"]["mean"] == 0.5  # None (no finished episode yet) is skipped
     md = markdown(t, [0, 1, 2])
-    assert "| SSD, λ = 0.05 | 2 | 15.0 ± 7.1 | 0.0 ± 0.0 | 0.0 ± 0.0 | 40.0 ± 14.1 |" in md
-    assert "| Multi-task, λ = 0 | 1 | 0.0 | 0.0 | 0.0 | 10.0 |" in md and "End-to-end" not in md
+    assert "| SSD, λ = 0.05 | 2 | 15.0 ± 7.1 | 0.0 ± 0.0 | 40.0 ± 14.1 | 0.0 ± 0.0 |" in md
+    assert "| Multi-task, λ = 0 | 1 | 0.0 | 0.0 | 10.0 | 0.0 |" in md and "End-to-end" not in md
     (tmp_path / state_run("e2e", 0).name).mkdir()
     (tmp_path / state_run("e2e", 0).name / "main.json").write_text("{not json")
     (tmp_path / state_run("e2e", 0).name / "curve.json").write_text("{}")

@@ -20,7 +20,7 @@ from ..io_utils import atomic_write_bytes, atomic_write_text
 from .plan import STATE_METHODS, state_run
 
 LABEL = "state mode (privileged positions, no images), reduced scale"
-STAGES = ("reached_object", "opened", "picked", "placed")
+STAGES = ("reached_object", "picked", "reached_goal", "placed")  # easy episodes open nothing
 SUBSKILLS = ("navigate", "pick", "place", "open")
 # training success and return at the end of a run: the mean of its last TAIL log points
 TAIL = 10
@@ -105,7 +105,7 @@ def markdown(t: dict, seeds: list[int], notes: str = "") -> str:
         f"on the easy training episodes. Regenerate with `python -m hpd_rearrange.experiments report ssd_state` "
         f"(runs: `python -m hpd_rearrange.experiments run ssd_state --seeds {len(seeds)}`).",
         "",
-        "| Method | seeds | success % | reached object % | opened % | picked % | placed % | base collisions / ep "
+        "| Method | seeds | success % | reached object % | picked % | reached goal % | placed % | base collisions / ep "
         "| arm collisions / ep |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -146,6 +146,7 @@ def plot(results: Path, seeds: list[int], path: Path) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.ticker import FuncFormatter
 
     panels = [("success", "main", "main task: success"), ("return", "main", "main task: episode return"),
               *[("success", t, f"{t}: success") for t in SUBSKILLS]]
@@ -168,6 +169,7 @@ def plot(results: Path, seeds: list[int], path: Path) -> bool:
         plt.close(fig)
         return False
     for ax, (key, _, title) in zip(axes.flat, panels, strict=True):
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("last 100 episodes" if key == "success" else "mean of last 100 episodes")
