@@ -2,8 +2,8 @@
 # 150k-step schedule) on the benchmark's own observations — head + arm depth through ResNet18
 # (GroupNorm), proprioception and goal, no privileged waypoint. Compared with ssd_state at equal
 # steps (eval/experiments/ssd_state/depth_vs_state.png). 64 × 64 depth, not ssd_easy's 128 × 128:
-# on one CPU thread a 128² PPO update (4 epochs over 1,024 frames through ResNet18, plus the
-# teachers' passes) took more than 10 CPU minutes, so a session would see a handful of updates.
+# at 128² the first update (a 1,024-step rollout, then 4 epochs through ResNet18 plus the
+# teachers' passes, one CPU thread) had not finished after 11 CPU minutes.
 base: ssd_state.yaml
 env:
   obs_mode: depth
