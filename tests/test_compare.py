@@ -23,6 +23,10 @@ def test_compare_writes_the_png_and_the_curves(tmp_path, capsys):
     curves = json.loads(js.read_text())
     assert curves["first"]["place"]["success"] == [0.0, 0.1, 0.3] and curves["first"]["place"]["step"][-1] == 300
     assert curves["b"]["place"]["success"] == [None, 0.0]
+    # --max-steps: every run cut at equal steps
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out), "--json", str(js), "--max-steps", "200"]) == 0
+    curves = json.loads(js.read_text())
+    assert curves["a"]["place"]["step"] == [100, 200] and curves["b"]["place"]["step"] == [100, 200]
 
 
 def test_a_folder_without_history_is_one_error_line(tmp_path, capsys):

@@ -1,9 +1,10 @@
-"""python -m hpd_rearrange.train.compare RUN_DIR[=LABEL] ... --out PNG [--json JSON]
+"""python -m hpd_rearrange.train.compare RUN_DIR[=LABEL] ... --out PNG [--json JSON] [--max-steps N]
 
 Success and return curves of several training runs side by side, from each run's `history.json`
 (written by the trainer at every update): one column per task found in the runs, success on top,
 mean episode return below, x = environment steps. `--json` also writes the curves as numbers.
-Runs of unequal length are drawn as they are; compare them at equal steps.
+Runs of unequal length are drawn as they are; `--max-steps N` cuts every run at N steps, to
+compare them at equal steps.
 """
 
 from __future__ import annotations
@@ -33,10 +34,13 @@ def _number(value) -> float:
     return float("nan") if value is None else float(value)  # None: no episode of the task had ended yet
 
 
-def curves(rows: list[dict]) -> dict[str, dict[str, list[float]]]:
-    """{task: {"step": [...], "success": [...], "return": [...]}} from a run's history."""
+def curves(rows: list[dict], max_steps: int | None = None) -> dict[str, dict[str, list[float]]]:
+    """{task: {"step": [...], "success": [...], "return": [...]}} from a run's history (the records
+    up to `max_steps` environment steps, if given)."""
     out: dict[str, dict[str, list[float]]] = {}
     for r in rows:
+        if max_steps is not None and r["step"] > max_steps:
+            break
         for task, value in (r.get("success") or {}).items():
             c = out.setdefault(task, {"step": [], "success": [], "return": []})
             c["step"].append(float(r["step"]))
@@ -82,12 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("runs", nargs="+", help="run folders, each optionally =LABEL")
     p.add_argument("--out", required=True, help="PNG to write")
     p.add_argument("--json", help="also write the curves as JSON here")
+    p.add_argument("--max-steps", type=int, help="cut every run at this many environment steps")
     args = p.parse_args(argv)
     runs = {}
     try:
         for spec in args.runs:
             path, _, label = spec.partition("=")
-            runs[label or Path(path).name] = curves(read_history(Path(path)))
+            runs[label or Path(path).name] = curves(read_history(Path(path)), args.max_steps)
     except ValueError as e:
         return cli_error(e)
     plot(runs, Path(args.out))
