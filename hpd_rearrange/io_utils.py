@@ -54,6 +54,19 @@ def atomic_write_bytes(path: Path | str, data: bytes) -> None:
         raise
 
 
+def save_figure(fig, path: Path | str, dpi: int = 100) -> None:
+    """Write a matplotlib figure as PNG atomically (tight layout) and close it."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def atomic_write_text(path: Path | str, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 

@@ -11,11 +11,10 @@ failures per episode, mean ± std over seeds). A cell with fewer than 3 seeds sa
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from pathlib import Path
 
-from ..io_utils import atomic_write_bytes, atomic_write_text
+from ..io_utils import atomic_write_text, save_figure
 from ..mapmm.metrics import METRICS, summarize_runs
 from .plan import FINETUNE, OTHER, SUBSKILL_LABELS, TAB1_METHODS, TASKS, tab1_run, tab2_run, tab4_run
 
@@ -248,11 +247,7 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     if not drawn:
         plt.close(fig)
         return False
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path, dpi=100)
     return True
 
 

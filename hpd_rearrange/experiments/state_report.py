@@ -11,12 +11,11 @@ return and of the sub-skills' training success) into `out`.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from pathlib import Path
 
 from ..eval.metrics import mean_std
-from ..io_utils import atomic_write_bytes, atomic_write_text
+from ..io_utils import atomic_write_text, save_figure
 from .plan import STATE_METHODS, state_run
 
 LABEL = "state mode (privileged positions, no images), reduced scale"
@@ -178,11 +177,7 @@ def plot(results: Path, seeds: list[int], path: Path) -> bool:
     axes.flat[0].legend(fontsize=8)
     fig.suptitle(f"SSD and its controls on the benchmark, training curves — {LABEL}; mean ± std over seeds",
                  fontsize=11)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path, dpi=90)
     return True
 
 

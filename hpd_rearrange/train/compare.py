@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..io_utils import atomic_write_bytes, atomic_write_text, cli_error
+from ..io_utils import atomic_write_text, cli_error, save_figure
 
 
 def read_history(run: Path) -> list[dict]:
@@ -50,7 +50,6 @@ def curves(rows: list[dict], max_steps: int | None = None) -> dict[str, dict[str
 
 
 def plot(runs: dict[str, dict], out: Path) -> None:
-    import io
 
     import matplotlib
 
@@ -73,11 +72,7 @@ def plot(runs: dict[str, dict], out: Path) -> None:
         for ax in (axes[0][j], axes[1][j]):
             ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         axes[0][j].legend(fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(out, buf.getvalue())
+    save_figure(fig, out, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> int:
