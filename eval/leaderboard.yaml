@@ -63,6 +63,6 @@ rows:
     seeds: 1
     episodes_limit: 10
     note: configs/ssd_depth.yaml - ssd_state's setting on head + arm depth through ResNet18 (GroupNorm), no
-      waypoint, stopped early on the 2-core CPU machine (its step count is in the results). Reduced run (first 10
+      waypoint, 64x64 depth, stopped at 32,768 environment steps (40 min on the 2-core CPU machine). Reduced run (first 10
       episodes of each split, 1 seed). Rebuild with `python -m hpd_rearrange.train --config ssd_depth
       log.run_dir=runs/ssd_depth_s0`, stopped with Ctrl-C where wanted
