@@ -37,8 +37,8 @@ def _config(updates: int):
     from .train.config import TrainConfig
 
     run_dir = tempfile.mkdtemp(prefix="hpd_bench_learner_")
-    cfg = load_config(TrainConfig, resolve_config(DEFAULT_CONFIG), ["log.progress=false", "log.tensorboard=false", "torch_threads=1",
-                                          f"log.run_dir={run_dir}"])
+    cfg = load_config(TrainConfig, resolve_config(DEFAULT_CONFIG),
+                      ["log.progress=false", "log.tensorboard=false", "torch_threads=1", f"log.run_dir={run_dir}"])
     n = sum(cfg.env.tasks.values())
     cfg.total_steps = (updates + WARMUP_UPDATES) * n * cfg.ppo.rollout_steps
     return cfg

@@ -110,7 +110,7 @@ def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executabl
         if r.returncode != 0:
             raise RuntimeError(f"evaluation of {run.name} on {task} failed (exit {r.returncode}): {' '.join(cmd)}")
         if run.system == "bench":
-            folder = out / f"{task}_eval"
+            folder = _bench_eval_dir(paths, run, task)
             (folder / "results.json").replace(paths.result(run, task))
             shutil.rmtree(folder)  # results.md: the report writes the tables
         md = out / f"{task}.md"
@@ -122,16 +122,20 @@ def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executabl
 BENCH_EPISODES = 50  # first episodes of the easy split a benchmark run is scored on
 
 
+def _bench_eval_dir(paths: Paths, run: RunSpec, task: str) -> Path:
+    """Where `python -m hpd_rearrange.eval` writes (and resumes) a benchmark run's evaluation."""
+    return paths.results / run.name / f"{task}_eval"
+
+
 def _eval_command(paths: Paths, run: RunSpec, task: str, label: str, python: str, num: int | None,
                   max_steps: int | None = None) -> list[str]:
-    out = paths.results / run.name
     if run.system == "mapmm":
         return [python, "-m", "hpd_rearrange.mapmm", "eval", "--task", task, "--checkpoint", str(paths.checkpoint(run)),
-                "--name", label, "--out-dir", str(out), *(["--num", str(num)] if num else [])]
+                "--name", label, "--out-dir", str(paths.results / run.name), *(["--num", str(num)] if num else [])]
     # the evaluator resumes from <folder>/.partial.jsonl, so a stopped queue keeps finished episodes
     return [python, "-m", "hpd_rearrange.eval", "--task", task, "--checkpoint", str(paths.checkpoint(run)),
             "--name", label, "--splits", "easy", "--seeds", "1", "--episodes-limit", str(num or BENCH_EPISODES),
-            "--workers", "2", "--no-progress", "--out", str(out / f"{task}_eval"),
+            "--workers", "2", "--no-progress", "--out", str(_bench_eval_dir(paths, run, task)),
             *(["--max-steps", str(max_steps)] if max_steps else [])]
 
 

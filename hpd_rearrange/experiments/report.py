@@ -47,6 +47,11 @@ def task_label(t: str) -> str:
     return t.replace("task", "Task ")
 
 
+def config_hash(cfg: dict) -> str:
+    """Short digest of a run's training config, stored with each table cell."""
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _load(results: Path, run: str, task: str) -> dict | None:
     path = results / run / f"{task}.json"
     if not path.is_file():
@@ -64,10 +69,6 @@ def cell(results: Path, run_names: list[str], task: str) -> dict | None:
         return None
     per_run = [d["runs"][0] for _, d in found]
     summary = summarize_runs([r["episodes"] for r in per_run])
-
-    def config_hash(cfg: dict) -> str:
-        return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
-
     return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found),
             "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
             "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}

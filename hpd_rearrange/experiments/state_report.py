@@ -10,13 +10,13 @@ return and of the sub-skills' training success) into `out`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 from ..eval.metrics import mean_std
 from ..io_utils import atomic_write_text, save_figure
 from .plan import STATE_METHODS, state_run
+from .report import config_hash
 
 LABEL = "state mode (privileged positions, no images), reduced scale"
 STAGES = ("reached_object", "picked", "reached_goal", "placed")  # easy episodes open nothing
@@ -58,7 +58,7 @@ def _seed_record(results: Path, name: str) -> dict | None:
         "arm_collisions": per_ep["arm_collisions"]["mean"],
         "step": ck["step"],
         "checkpoint_sha256": ck["sha256"],
-        "config_sha256": hashlib.sha256(json.dumps(ck["config"], sort_keys=True).encode()).hexdigest()[:16],
+        "config_sha256": config_hash(ck["config"]),
         "code": doc["code"],
         "train_success_end": {t: _tail(curve["success"].get(t)) for t in ("main", *SUBSKILLS)},
         "train_return_end": {t: _tail(curve["return"].get(t)) for t in ("main", *SUBSKILLS)},
@@ -85,11 +85,11 @@ def build(results: Path, seeds: list[int]) -> dict:
     return out
 
 
-def _fmt(ms: dict, digits: int = 1, scale: float = 1.0) -> str:
+def _fmt(ms: dict, digits: int = 1) -> str:
     if ms["mean"] is None:
         return "–"
-    text = f"{ms['mean'] * scale:.{digits}f}"
-    return text + (f" ± {ms['std'] * scale:.{digits}f}" if ms["std"] is not None else "")
+    text = f"{ms['mean']:.{digits}f}"
+    return text + (f" ± {ms['std']:.{digits}f}" if ms["std"] is not None else "")
 
 
 def markdown(t: dict, seeds: list[int], notes: str = "") -> str:

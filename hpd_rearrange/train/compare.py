@@ -50,7 +50,6 @@ def curves(rows: list[dict], max_steps: int | None = None) -> dict[str, dict[str
 
 
 def plot(runs: dict[str, dict], out: Path) -> None:
-
     import matplotlib
 
     matplotlib.use("Agg")
