@@ -190,7 +190,11 @@ def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
     doc = json.loads((out / "task1.json").read_text())
     assert doc["episodes"] == 2 and doc["reduced"] and len(doc["runs"][0]["episodes"]) == 2
     assert set(doc["summary"]) >= {"AIKF", "ABC", "TCR", "PSR"} and doc["runs"][0]["step"] == 96
-    assert "| tiny (1 seed) |" in (out / "task1.md").read_text()
+    assert "| tiny (1 seed) |" in (out / "task1.md").read_text() and doc["teachers"] is False
+    assert eval_main(["mapmm", "--task", "task1", "--checkpoint", str(run / "checkpoints" / "last.pt"),
+                      "--num", "1", "--out-dir", str(tmp_path / "teachers"), "--teachers"]) == 0
+    assert json.loads((tmp_path / "teachers" / "task1.json").read_text())["teachers"] is True
+    assert "composed teachers" in (tmp_path / "teachers" / "task1.md").read_text()
     # the top-down picture of a checkpoint's rollout
     assert mapmm_main(["draw", "task1", "--index", "0", "--out", str(tmp_path / "draw"), "--rollout",
                        "--checkpoint", str(run / "checkpoints" / "last.pt")]) == 0
@@ -228,6 +232,42 @@ def test_mapmm_training_resume_and_evaluation(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "observation spec" in err[0]
     assert not (tmp_path / "e2").exists()
+
+
+def test_teachers_evaluation_acts_under_the_stage_oracles_subskill(tmp_path):
+    """`mapmm eval --teachers`: the actor sees the task id of the sub-skill the stage oracle names."""
+    from hpd_rearrange.mapmm.config import MapMMConfig
+    from hpd_rearrange.mapmm.env import MapMMVecEnv
+    from hpd_rearrange.mapmm.evaluate import CheckpointPolicy, stage_task_ids
+    from hpd_rearrange.mapmm.spec import load_eval_set
+    from hpd_rearrange.train.__main__ import main as train_main
+
+    run = tmp_path / "run"
+    assert train_main([*MAPMM_TINY, f"log.run_dir={run}", "total_steps=32"]) == 0
+    pol = CheckpointPolicy(run / "checkpoints" / "last.pt", teachers=True)
+    env = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 3}), episodes=load_eval_set("task1").episodes[:3])
+    obs = env.reset(seed=0)
+    seen, dist = [], pol.actor.dist
+    pol.actor.dist = lambda x: (seen.append(x[:, pol.layout.task_slice].clone()), dist(x))[1]
+    stages = set()
+    for _ in range(40):
+        ids = stage_task_ids(env)
+        action = pol(obs, env)
+        assert torch.equal(seen[-1], ids) and not bool(ids[:, 0].any())
+        assert torch.equal(ids[:, 1:], env.stage_relevance())
+        stages |= set(ids.argmax(1).tolist())
+        obs = env.step(action)[0]
+    assert stages and 0 not in stages
+    # without --teachers the actor sees the main task's id
+    plain = CheckpointPolicy(run / "checkpoints" / "last.pt")
+    plain.actor.dist = lambda x: (seen.append(x[:, plain.layout.task_slice].clone()), dist(x))[1]
+    plain(obs, env)
+    assert bool((seen[-1][:, 0] == 1).all())
+    # sub-skill rows have no stage: a clear error
+    mixed = MapMMVecEnv(MapMMConfig(main_task="task1", tasks={"main": 1, "navigate": 1}))
+    mixed.reset(seed=0)
+    with pytest.raises(ValueError, match="main row"):
+        stage_task_ids(mixed)
 
 
 def test_mapmm_config_errors_name_the_field():

@@ -19,11 +19,13 @@
   bench [--envs 32 64 128 256] [--steps 200] [--task task1] [--threads 1]
       Env steps/s of MapMMVecEnv in one process with uniform random actions.
   eval --task {task1,task2} --checkpoint A.pt [B.pt ...] [--name NAME] [--num N] [--stochastic]
-       [--out-dir DIR]
+       [--teachers] [--out-dir DIR]
       Score SAC checkpoints (one per training seed) on the pinned evaluation set: AIKF, ABC, TCR,
       PSR per checkpoint and mean ± std over them, in Table I's layout; writes <DIR>/<task>.json
       (records, metrics, each checkpoint's step and config, code version) and <DIR>/<task>.md.
-      Default DIR: runs/eval/mapmm/<name>.
+      Default DIR: runs/eval/mapmm/<name>. --teachers: act under the task id of the sub-skill the
+      (privileged) stage oracle names at each step instead of the main task's: the SSD teachers
+      composed by the oracle, to tell a weak teacher from a weak distillation.
 
 Bad arguments or input files: one line `error: ...` on stderr, exit status 2.
 """
@@ -258,7 +260,8 @@ def _cmd_eval(args) -> int:
     name = args.name or Path(args.checkpoint[0]).resolve().parent.parent.name
     out = Path(args.out_dir) if args.out_dir else Path("runs/eval/mapmm") / name.replace(" ", "_").replace("/", "_")
     try:
-        policies = [CheckpointPolicy(c, stochastic=args.stochastic, seed=k) for k, c in enumerate(args.checkpoint)]
+        policies = [CheckpointPolicy(c, stochastic=args.stochastic, seed=k, teachers=args.teachers)
+                    for k, c in enumerate(args.checkpoint)]
     except CheckpointError as e:
         return cli_error(e)
     ds = load_eval_set(args.task)
@@ -275,13 +278,15 @@ def _cmd_eval(args) -> int:
     summary = summarize_runs(runs)
     reduced = len(eps) < len(ds.episodes)
     doc = {"name": name, "task": args.task, "set": str(eval_set_path(args.task)), "episodes": len(eps),
-           "reduced": reduced, "stochastic": args.stochastic, "seconds": round(time.time() - t0, 1),
+           "reduced": reduced, "stochastic": args.stochastic, "teachers": args.teachers,
+           "seconds": round(time.time() - t0, 1),
            "summary": summary, "runs": per, "code": code_version()}
     label = name + (f" ({len(runs)} seed{'s' if len(runs) != 1 else ''})" if len(runs) != 3 else "")
     md = (f"# Map-based system: {name} on {args.task}\n\n"
           f"{len(eps)} episodes of the pinned {args.task} set{' (reduced)' if reduced else ''}, "
-          f"{'stochastic' if args.stochastic else 'deterministic'} actions, mean ± std over {len(runs)} "
-          f"checkpoint(s) (training seeds).\n\n" + table_markdown({label: {args.task: summary}}, (args.task,)))
+          f"{'stochastic' if args.stochastic else 'deterministic'} actions"
+          f"{' under the stage oracle’s sub-skill task ids (composed teachers)' if args.teachers else ''}, "
+          f"mean ± std over {len(runs)} checkpoint(s) (training seeds).\n\n" + table_markdown({label: {args.task: summary}}, (args.task,)))
     atomic_write_text(out / f"{args.task}.json", json.dumps(doc, indent=1) + "\n")
     atomic_write_text(out / f"{args.task}.md", md)
     print(md)
@@ -328,6 +333,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--num", type=positive_int, default=None, help="only the first N episodes (a reduced run)")
     e.add_argument("--envs", type=positive_int, default=100)
     e.add_argument("--stochastic", action="store_true", help="sample actions instead of tanh(mean)")
+    e.add_argument("--teachers", action="store_true",
+                   help="act under the stage oracle's sub-skill task id (the composed SSD teachers; privileged)")
     e.add_argument("--out-dir", type=output_dir, default=None)
     e.add_argument("--threads", type=positive_int, default=1)
     args = p.parse_args(argv)

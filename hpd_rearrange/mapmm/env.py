@@ -332,7 +332,7 @@ class MapMMVecEnv:
         done = terminated | truncated
         self.prev_action = a.clone()
         info = {
-            "success": success.clone(), "relevance": self._relevance(), "prior_reward": prior_reward,
+            "success": success.clone(), "relevance": self.stage_relevance(), "prior_reward": prior_reward,
             "episode_return": self.ep_return.clone(), "episode_length": self.t.clone(),
             "episode_success": success.clone(),
             "ik_failures": self.ik_failures.clone(), "base_collisions": self.base_collisions.clone(),
@@ -397,7 +397,8 @@ class MapMMVecEnv:
             hit |= self.has_door & (dl < BASE_RADIUS + self.door[:, 3] / 2)
         return hit
 
-    def _relevance(self) -> torch.Tensor:
+    def stage_relevance(self) -> torch.Tensor:
+        """The stage oracle w_i(s) (N, sub-skills), one-hot on main rows, zero on sub-skill rows (privileged)."""
         rows = torch.arange(self.num_envs)
         gi = self.goal_index.clamp(max=self.goal_count - 1)
         code = self.goal_codes[rows, gi]

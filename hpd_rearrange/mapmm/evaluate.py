@@ -8,7 +8,8 @@ where a policy fails, the number of goals reached and the IK failures per goal i
 (`ik_failures_by_goal`, e.g. {"door_open": 17, "pick": 3}).
 
 Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
-main task's id (`--stochastic` samples instead). The env and a deterministic policy are
+main task's id (`--stochastic` samples instead; `--teachers`: under the id of the sub-skill the
+stage oracle names, i.e. the composed teachers of SSD, a privileged diagnostic). The env and a deterministic policy are
 deterministic, so the spread of a Table I cell comes from training seeds: pass one checkpoint
 per seed and the cell is mean ± std over them (population std, as `metrics.summarize_runs`).
 Checkpoints load with `weights_only=True` and are checked against the env's observation layout
@@ -36,7 +37,7 @@ ACTION_FIELDS = ("action_mode", "joint_speed")
 class CheckpointPolicy:
     """A SAC checkpoint's actor acting on the main task (task id 0 is what the env observes on main rows)."""
 
-    def __init__(self, path: str | Path, stochastic: bool = False, seed: int = 0):
+    def __init__(self, path: str | Path, stochastic: bool = False, seed: int = 0, teachers: bool = False):
         from ..train.checkpoint import describe, load_checkpoint, load_sac_actor
 
         self.path = Path(path)
@@ -47,15 +48,27 @@ class CheckpointPolicy:
         self.actor, self.layout = load_sac_actor(self.path, probe.single_observation_space, probe.action_dim, ckpt)
         self.info = describe(self.path, ckpt)
         self.stochastic = stochastic
+        self.teachers = teachers
         self.generator = torch.Generator().manual_seed(seed)
 
     @torch.no_grad()
     def __call__(self, obs: dict[str, torch.Tensor], env: MapMMVecEnv) -> torch.Tensor:
+        if self.teachers:
+            obs = {**obs, "task_id": stage_task_ids(env)}
         mean, log_std = self.actor.dist(self.layout.flatten(obs))
         if not self.stochastic:
             return torch.tanh(mean)
         noise = torch.randn(mean.shape, generator=self.generator)
         return torch.tanh(mean + log_std.exp() * noise)
+
+
+def stage_task_ids(env: MapMMVecEnv) -> torch.Tensor:
+    """(N, tasks) one-hot task ids of the sub-skill the stage oracle names on each main row: acting
+    under them plays the sub-skill teachers SSD distils from, composed by the (privileged) oracle."""
+    rel = env.stage_relevance()
+    if not bool((rel.sum(1) == 1).all()):
+        raise ValueError("stage_task_ids: every row must be a main row with exactly one relevant sub-skill")
+    return torch.cat([torch.zeros(env.num_envs, 1), rel], dim=1)
 
 
 def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy, num_envs: int | None = None,
