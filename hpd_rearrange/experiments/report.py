@@ -123,8 +123,22 @@ def _mean(c: dict | None, m: str) -> float | None:
     return None if c is None else c["summary"][m]["mean"]
 
 
+def _seeds(*cells: dict | None) -> str:
+    """How many seeds the compared cells pool, e.g. " (seeds: 3, 3)"; a verdict on one seed is weak."""
+    return f" (seeds: {', '.join(str(c['seeds']) for c in cells if c)})"
+
+
+def _spread(a: dict, b: dict, m: str) -> str:
+    """Whether the gap between two cells' means exceeds the larger seed std (only with ≥ 2 seeds each)."""
+    if min(a["seeds"], b["seeds"]) < 2:
+        return ""
+    gap = abs(_mean(a, m) - _mean(b, m))
+    std = max(a["summary"][m]["std"], b["summary"][m]["std"])
+    return f"; {m} gap {gap:.0f} {'>' if gap > std else '≤'} the larger seed std {std:.0f}"
+
+
 def claims(t: dict) -> list[str]:
-    """The paper's claims, answered by our numbers where they exist."""
+    """The paper's claims, answered by our numbers where they exist, with the seeds behind each."""
     lines = []
 
     def answer(ok: bool | None, text: str, detail: str) -> None:
@@ -138,12 +152,13 @@ def claims(t: dict) -> list[str]:
         if ssd and base:
             ok = _mean(ssd, "TCR") > _mean(base, "TCR") and _mean(ssd, "PSR") > _mean(base, "PSR")
             detail = (f"TCR {_mean(ssd, 'TCR'):.0f} vs {_mean(base, 'TCR'):.0f}, PSR {_mean(ssd, 'PSR'):.0f} vs "
-                      f"{_mean(base, 'PSR'):.0f}")
+                      f"{_mean(base, 'PSR'):.0f}{_spread(ssd, base, 'TCR')}{_seeds(ssd, base)}")
         answer(ok, f"SSD beats the N²M²-style baseline on TCR and PSR on {task_label(task)}", detail)
     e2e = [t["tab1"]["End-to-End MM"][k] for k in TASKS]
     ok = None if not all(e2e) else all(_mean(c, "TCR") < 5 for c in e2e)
     answer(ok, "End-to-End fails (TCR < 5 on both tasks)",
-           ", ".join(f"{task_label(k)} TCR {_mean(c, 'TCR'):.0f}" for k, c in zip(TASKS, e2e, strict=True) if c))
+           ", ".join(f"{task_label(k)} TCR {_mean(c, 'TCR'):.0f}" for k, c in zip(TASKS, e2e, strict=True) if c)
+           + (_seeds(*e2e) if any(e2e) else ""))
     for src in TASKS:
         own = t["tab2"]["N²M² + SSD (Task-specific)"][src]
         spd = t["tab2"][f"N²M² + SSD ({task_label(src)}) + SPD ({task_label(OTHER[src])})"][src]
@@ -152,14 +167,14 @@ def claims(t: dict) -> list[str]:
         if own and spd and rl:
             ok = (_mean(own, "TCR") - _mean(spd, "TCR") <= 5) and (_mean(own, "TCR") - _mean(rl, "TCR") >= 10)
             detail = (f"{task_label(src)} TCR: task-specific {_mean(own, 'TCR'):.0f}, after SPD "
-                      f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}")
+                      f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}{_seeds(own, spd, rl)}")
         answer(ok, f"SPD keeps {task_label(src)}'s TCR within 5 points while RL fine-tuning loses ≥ 10", detail)
     allc = t["tab4"]["all sub-skills"]["task2"]
     for row, metric in (("w/o obstacle avoidance", "ABC"), ("w/o opening", "AIKF")):
         c = t["tab4"][row]["task2"]
         ok = None if not (c and allc) else _mean(c, metric) > _mean(allc, metric)
         answer(ok, f"removing {row[4:]} raises {metric} on Task 2",
-               f"{_mean(c, metric):.2f} vs {_mean(allc, metric):.2f}" if c and allc else "")
+               f"{_mean(c, metric):.2f} vs {_mean(allc, metric):.2f}{_seeds(c, allc)}" if c and allc else "")
     return lines
 
 
