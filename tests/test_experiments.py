@@ -13,7 +13,7 @@ import time
 import pytest
 
 from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, tab1_run
-from hpd_rearrange.experiments.queue import Paths, Queue, trained
+from hpd_rearrange.experiments.queue import Paths, Queue, lock_run, trained
 from hpd_rearrange.experiments.report import build, claims, markdown, write_report
 
 TINY = ("mapmm.tasks={main: 2, navigate: 1, pick: 1}", "ssd.subskills=[navigate, pick]", "sac.hidden=[16]",
@@ -68,6 +68,21 @@ def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
     assert stamp == {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}  # nothing redone
 
 
+def test_a_run_held_by_another_queue_is_skipped_with_its_dependants(tmp_path):
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    b, a = _tiny_runs(48)
+    fd = lock_run(paths, a)  # another queue is training the prior
+    assert fd is not None
+    log = tmp_path / "queue.log"
+    with open(log, "w") as f:
+        assert Queue([b, a], paths, {}, eval_num=1, log=f).run() == 1
+    text = log.read_text()
+    assert f"{a.name}: held by another queue" in text and f"not done here (another queue holds them or their " \
+           f"prior): {a.name}, {b.name}" in text
+    assert not (paths.run_dir(a) / "train.log").exists() and not (paths.run_dir(b) / "train.log").exists()
+    os.close(fd)
+
+
 def test_a_stopped_queue_continues_from_the_checkpoint(tmp_path):
     script = tmp_path / "q.py"
     script.write_text(f"""
@@ -88,10 +103,15 @@ sys.exit(Queue(runs, Paths(Path(sys.argv[1]), Path(sys.argv[2])), {{}}, eval_num
     while not ckpt.exists() and time.time() < deadline:
         time.sleep(0.5)
     assert ckpt.exists(), p.stderr.read() if p.poll() is not None else "no checkpoint in 120 s"
+    spec = RunSpec("ssd_task1_s0", "mapmm_task1_ssd", TINY, 0, ("task1",))
+    assert lock_run(Paths(root, results), spec) is None  # the queue's training holds the run's lock
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 128 + signal.SIGTERM, err
     assert "run the same command to continue" in err
+    fd = lock_run(Paths(root, results), spec)  # released once the queue and its training have stopped
+    assert fd is not None
+    os.close(fd)
     from hpd_rearrange.train.checkpoint import load_checkpoint
 
     step = load_checkpoint(ckpt)["step"]

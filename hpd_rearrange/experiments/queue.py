@@ -10,14 +10,19 @@ Each run of the plan goes through two steps, each skipped when its output exists
    the results folder (eval/mapmm/results) is what the report reads and what the repository keeps;
    checkpoints stay in <root>.
 Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
-train at once, each as its own process with one torch thread. SIGINT / SIGTERM are passed to the
+train at once, each as its own process with one torch thread. A run being trained or scored holds
+an exclusive lock on <root>/<run>/queue.lock (inherited by its training process, so it outlives a
+killed queue): a second queue over the same runs skips it, and the runs that need it as a prior,
+and says so, instead of training it twice into one folder. SIGINT / SIGTERM are passed to the
 running trainings, which write a final checkpoint; the queue then stops (exit 130 / 143), and the
 next `run` continues where it stopped.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -139,6 +144,19 @@ def _eval_command(paths: Paths, run: RunSpec, task: str, label: str, python: str
             *(["--max-steps", str(max_steps)] if max_steps else [])]
 
 
+def lock_run(paths: Paths, run: RunSpec) -> int | None:
+    """A file descriptor holding the exclusive lock on <run dir>/queue.lock, or None when another
+    process holds it."""
+    paths.run_dir(run).mkdir(parents=True, exist_ok=True)
+    fd = os.open(paths.run_dir(run) / "queue.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
 def _named(runs: list[RunSpec], name: str) -> RunSpec:
     for r in runs:
         if r.name == name:
@@ -156,6 +174,7 @@ class Queue:
     eval_max_steps: int | None = None  # benchmark runs: a shorter episode horizon (tests)
     log: object = sys.stderr
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    _locks: dict[str, int] = field(default_factory=dict)
     _stop: int | None = None
 
     def _say(self, msg: str) -> None:
@@ -172,8 +191,15 @@ class Queue:
         try:
             return self._loop()
         finally:
+            for name in list(self._locks):
+                self._release(name)
             for s, h in old.items():
                 signal.signal(s, h)
+
+    def _release(self, name: str) -> None:
+        fd = self._locks.pop(name, None)
+        if fd is not None:
+            os.close(fd)
 
     def _loop(self) -> int:
         pending = []
@@ -185,6 +211,7 @@ class Queue:
             else:
                 pending.append(r)
         failed: set[str] = set()
+        busy: set[str] = set()  # held by another queue (and the runs that need them as priors)
         while pending or self._procs:
             if self._stop is not None:
                 for p in self._procs.values():
@@ -200,14 +227,16 @@ class Queue:
                     continue
                 if p.returncode != 0 or not trained(self.paths, run):
                     failed.add(name)
+                    self._release(name)
                     self._say(f"{name}: training exited {p.returncode}; see {self.paths.run_dir(run)}/train.log")
                     continue
                 self._evaluate(run)
+                self._release(name)
                 done.add(name)
             for run in list(pending):
-                if run.prior in failed:  # its prior could not be trained
+                if run.prior in failed or run.prior in busy:  # its prior could not be trained here
                     pending.remove(run)
-                    failed.add(run.name)
+                    (failed if run.prior in failed else busy).add(run.name)
                     continue
                 if len(self._procs) >= self.parallel or self._stop is not None:
                     continue
@@ -217,25 +246,34 @@ class Queue:
                     _named(self.runs, run.prior)  # a prior outside the plan is an error, not a wait
                     continue
                 pending.remove(run)
+                fd = lock_run(self.paths, run)
+                if fd is None:
+                    busy.add(run.name)
+                    self._say(f"{run.name}: held by another queue ({self.paths.run_dir(run)}/queue.lock); skipped")
+                    continue
+                self._locks[run.name] = fd
                 if trained(self.paths, run):
                     self._evaluate(run)
+                    self._release(run.name)
                     done.add(run.name)
                 else:
                     self._start(run)
             if self._procs:
                 time.sleep(2.0)
+        if busy:
+            self._say(f"not done here (another queue holds them or their prior): {', '.join(sorted(busy))}")
         if failed:
             self._say(f"failed: {', '.join(sorted(failed))}")
-            return 1
-        return 0
+        return 1 if failed or busy else 0
 
     def _start(self, run: RunSpec) -> None:
         cmd = train_command(self.paths, run)
         self.paths.run_dir(run).mkdir(parents=True, exist_ok=True)
         log = open(self.paths.run_dir(run) / "train.log", "a")  # noqa: SIM115 (closed with the process)
         self._say(f"{run.name}: {'resume' if '--resume' in cmd else 'start'}: {' '.join(cmd[1:])}")
+        # The training inherits the lock: it stays held while the training runs, even if this queue dies.
         self._procs[run.name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                                 start_new_session=True)
+                                                 start_new_session=True, pass_fds=(self._locks[run.name],))
 
     def _evaluate(self, run: RunSpec) -> None:
         if evaluated(self.paths, run):
