@@ -41,6 +41,24 @@ def test_records_say_at_which_goal_a_policy_fails():
     assert rec["ik_failures"] > 0 and rec["ik_failures_by_goal"] == {"pick": rec["ik_failures"]}
 
 
+def test_reactive_reference_solves_a_sample_and_writes_its_row(tmp_path):
+    import json
+
+    from hpd_rearrange.mapmm.__main__ import main
+    from hpd_rearrange.mapmm.reference import run_reactive
+
+    eps = []
+    for i in range(2):
+        e = generate_episode("pick", i, 21)
+        eps.append(type(e)(**{**e.__dict__, "task": "task1"}))
+    recs = run_reactive(eps, "task1", lookahead=1)
+    assert [r["completed"] for r in recs] == [True, True], recs
+    assert main(["reference", "--reactive", "12", "--task", "task1", "--num", "1", "--out-dir", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "reactive_L12.json").read_text())
+    assert doc["task1"]["lookahead"] == 12 and len(doc["task1"]["episodes"]) == 1
+    assert "| reactive reference, look-ahead 12 |" in (tmp_path / "reactive_L12.md").read_text()
+
+
 def test_astar_goes_around_a_wall():
     import numpy as np
 
@@ -62,6 +80,9 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
     r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "reference", "--episodes", str(bad)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--out-dir" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "reference", "--reactive", "1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "--reactive needs --out-dir" in r.stderr
     r = subprocess.run([sys.executable, "-m", "hpd_rearrange.mapmm", "reference", "--variants", "99"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--variants 99" in r.stderr

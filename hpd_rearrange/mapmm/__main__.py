@@ -7,11 +7,13 @@
   stats {task1,task2,PATH}
       Counts of rooms, boxes by kind, goals, gripper path lengths.
   reference [--task task1 task2 | --episodes PATH ...] [--num N] [--out-dir eval/mapmm] [--envs K]
-            [--variants V]
+            [--variants V] [--reactive L]
       Run the scripted reference (reference.py) on the pinned evaluation sets (or on episode files,
       e.g. freshly generated ones; then --out-dir is required); writes reference.json (per-episode
       records + metrics) and reference.md (Table I layout). Each episode is played with the plan
-      variants in turn until one completes (--variants 1: the first plan only).
+      variants in turn until one completes (--variants 1: the first plan only). --reactive L plays the
+      reactive A* reference instead, looking L steps ahead on the gripper's plan (L = 1: no further
+      than a policy observes), into <out-dir>/reactive_L<L>.{json,md} (--out-dir required).
   draw {task1,task2,PATH} --out DIR [--index K] [--rollout] [--mp4] [--checkpoint CKPT]
       <episode>_map.png (top-down), <episode>_local.png (the 30 × 30 map at the start);
       --rollout plays the reference (or --checkpoint's policy) and draws its base path and
@@ -144,6 +146,8 @@ def _cmd_reference(args) -> int:
     torch.set_num_threads(args.threads)
     if args.episodes and not args.out_dir:
         return cli_error("reference: --episodes needs --out-dir (the default folder holds the pinned sets' results)")
+    if args.reactive is not None:
+        return _reactive(args)
     args.variants = args.variants or len(PLAN_VARIANTS)
     if args.variants > len(PLAN_VARIANTS):
         return cli_error(f"reference: --variants {args.variants} is more than the {len(PLAN_VARIANTS)} plan variants")
@@ -171,6 +175,38 @@ def _cmd_reference(args) -> int:
     md = reference_markdown(results, notes)
     atomic_write_text(out / "reference.json", json.dumps(results, indent=1) + "\n")
     atomic_write_text(out / "reference.md", md)
+    print(md)
+    return 0
+
+
+def _reactive(args) -> int:
+    """`reference --reactive L`: the reactive reference (a diagnostic row, not the pinned reference)."""
+    from .metrics import episode_metrics, summarize_runs, table_markdown
+    from .reference import run_reactive
+
+    if not args.out_dir:
+        return cli_error("reference: --reactive needs --out-dir (eval/mapmm/reference.* hold the planned reference)")
+    sources = ([(load_dataset(p), str(p)) for p in args.episodes] if args.episodes
+               else [(load_eval_set(t), str(eval_set_path(t).relative_to(eval_dir().parents[1]))) for t in args.task])
+    results, rows = {}, {}
+    for ds, where in sources:
+        eps = ds.episodes[:args.num] if args.num else ds.episodes
+        t0 = time.time()
+        recs = run_reactive(eps, ds.task, args.reactive, num_envs=args.envs, progress=True)
+        m = episode_metrics(recs)
+        results[ds.task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs, "set": where,
+                            "lookahead": args.reactive}
+        rows[ds.task] = summarize_runs([recs])
+        print(f"{ds.task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%")
+    name = f"reactive_L{args.reactive}"
+    md = (f"# Map-based system: the reactive reference, look-ahead {args.reactive}\n\n"
+          f"`AStarReferencePolicy` (reference.py): base placement {args.reactive} step(s) ahead on the gripper's "
+          "plan, A* on the (privileged) occupancy grid; sets: "
+          + ", ".join(f"`{r['set']}` ({r['metrics']['episodes']} episodes)" for r in results.values()) + ".\n\n"
+          + table_markdown({f"reactive reference, look-ahead {args.reactive}": rows}, tuple(rows)))
+    out = Path(args.out_dir)
+    atomic_write_text(out / f"{name}.json", json.dumps(results, indent=1) + "\n")
+    atomic_write_text(out / f"{name}.md", md)
     print(md)
     return 0
 
@@ -310,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--episodes", nargs="+", default=None, help="episode files instead of the pinned sets")
     r.add_argument("--variants", type=positive_int, default=None,
                    help="how many plan variants to try (default: all; 1: the first plan only)")
+    r.add_argument("--reactive", type=positive_int, default=None, metavar="L",
+                   help="play the reactive reference looking L steps ahead instead (needs --out-dir)")
     r.add_argument("--num", type=positive_int, default=None)
     r.add_argument("--envs", type=positive_int, default=50)
     r.add_argument("--out-dir", type=output_dir, default=None)

@@ -413,6 +413,31 @@ class _ReferenceOnEnv:
         return self.policy.act()
 
 
+class _ReactiveOnEnv:
+    """`evaluate.play_episodes`' policy interface for the reactive reference (`AStarReferencePolicy`)."""
+
+    def __init__(self, lookahead: int):
+        self.lookahead, self.env, self.policy = lookahead, None, None
+
+    def __call__(self, obs, env: MapMMVecEnv) -> torch.Tensor:
+        if env is not self.env:
+            self.env, self.policy = env, AStarReferencePolicy(env, lookahead=self.lookahead)
+        return self.policy.act()
+
+
+def run_reactive(episodes: list[MapEpisode], main_task: str, lookahead: int, num_envs: int | None = None,
+                 progress: bool = False) -> list[dict]:
+    """Play every episode once with the reactive reference looking `lookahead` steps ahead on the
+    gripper's plan (1: no further than the policy, which observes the desired pose and its
+    velocity); records as `evaluate.play_episodes`."""
+    from .evaluate import play_episodes
+
+    if lookahead < 1:
+        raise ValueError(f"run_reactive: lookahead must be ≥ 1 step, got {lookahead}")
+    return play_episodes(episodes, main_task, _ReactiveOnEnv(lookahead), num_envs=num_envs, progress=progress,
+                         desc=f"reactive reference {main_task}, look-ahead {lookahead}")
+
+
 def run_reference(episodes: list[MapEpisode], main_task: str, num_envs: int | None = None, progress: bool = False,
                   trace_rows: tuple[int, ...] = (), variants: tuple[PlanWeights, ...] = PLAN_VARIANTS
                   ) -> tuple[list[dict], dict]:
