@@ -152,10 +152,7 @@ def _cmd_reference(args) -> int:
     if args.variants > len(PLAN_VARIANTS):
         return cli_error(f"reference: --variants {args.variants} is more than the {len(PLAN_VARIANTS)} plan variants")
     out = Path(args.out_dir) if args.out_dir else eval_dir()
-    if args.episodes:
-        sources = [(load_dataset(p), str(p)) for p in args.episodes]
-    else:
-        sources = [(load_eval_set(t), str(eval_set_path(t).relative_to(eval_dir().parents[1]))) for t in args.task]
+    sources = _reference_sources(args)
     tasks = [ds.task for ds, _ in sources]
     if len(set(tasks)) < len(tasks):
         return cli_error(f"reference: two episode files of the same task ({tasks}); run them one at a time")
@@ -179,6 +176,13 @@ def _cmd_reference(args) -> int:
     return 0
 
 
+def _reference_sources(args) -> list:
+    """(dataset, where) for `reference`: the --episodes files, else the pinned sets of --task."""
+    if args.episodes:
+        return [(load_dataset(p), str(p)) for p in args.episodes]
+    return [(load_eval_set(t), str(eval_set_path(t).relative_to(eval_dir().parents[1]))) for t in args.task]
+
+
 def _reactive(args) -> int:
     """`reference --reactive L`: the reactive reference (a diagnostic row, not the pinned reference)."""
     from .metrics import episode_metrics, summarize_runs, table_markdown
@@ -186,10 +190,8 @@ def _reactive(args) -> int:
 
     if not args.out_dir:
         return cli_error("reference: --reactive needs --out-dir (eval/mapmm/reference.* hold the planned reference)")
-    sources = ([(load_dataset(p), str(p)) for p in args.episodes] if args.episodes
-               else [(load_eval_set(t), str(eval_set_path(t).relative_to(eval_dir().parents[1]))) for t in args.task])
     results, rows = {}, {}
-    for ds, where in sources:
+    for ds, where in _reference_sources(args):
         eps = ds.episodes[:args.num] if args.num else ds.episodes
         t0 = time.time()
         recs = run_reactive(eps, ds.task, args.reactive, num_envs=args.envs, progress=True)
