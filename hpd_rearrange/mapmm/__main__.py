@@ -140,7 +140,7 @@ def reference_markdown(results: dict, notes: str = "") -> str:
 def _cmd_reference(args) -> int:
     import torch
 
-    from .metrics import episode_metrics
+    from .metrics import episode_metrics, metrics_line
     from .reference import PLAN_VARIANTS, run_reference
 
     torch.set_num_threads(args.threads)
@@ -165,7 +165,7 @@ def _cmd_reference(args) -> int:
         m = episode_metrics(recs)
         results[task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs,
                          "set": where, "seed": ds.seed, "variants": args.variants}
-        print(f"{task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%  "
+        print(f"{task}: {metrics_line(m)}  "
               f"({m['episodes']} episodes, {time.time() - t0:.0f} s)")
     notes_file = eval_dir() / "reference_notes.md"
     notes = notes_file.read_text() if notes_file.is_file() and not args.episodes else ""
@@ -185,7 +185,7 @@ def _reference_sources(args) -> list:
 
 def _reactive(args) -> int:
     """`reference --reactive L`: the reactive reference (a diagnostic row, not the pinned reference)."""
-    from .metrics import episode_metrics, summarize_runs, table_markdown
+    from .metrics import episode_metrics, metrics_line, summarize_runs, table_markdown
     from .reference import run_reactive
 
     if not args.out_dir:
@@ -199,7 +199,7 @@ def _reactive(args) -> int:
         results[ds.task] = {"metrics": m, "seconds": round(time.time() - t0, 1), "episodes": recs, "set": where,
                             "lookahead": args.reactive}
         rows[ds.task] = summarize_runs([recs])
-        print(f"{ds.task}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%")
+        print(f"{ds.task}: {metrics_line(m)}")
     name = f"reactive_L{args.reactive}"
     md = (f"# Map-based system: the reactive reference, look-ahead {args.reactive}\n\n"
           f"`AStarReferencePolicy` (reference.py): base placement {args.reactive} step(s) ahead on the gripper's "
@@ -292,7 +292,7 @@ def _cmd_eval(args) -> int:
     from ..eval.report import code_version
     from ..train.checkpoint import CheckpointError
     from .evaluate import CheckpointPolicy, play_episodes
-    from .metrics import episode_metrics, summarize_runs, table_markdown
+    from .metrics import episode_metrics, metrics_line, summarize_runs, table_markdown
 
     torch.set_num_threads(args.threads)
     name = args.name or Path(args.checkpoint[0]).resolve().parent.parent.name
@@ -312,7 +312,7 @@ def _cmd_eval(args) -> int:
         runs.append(recs)
         per.append({"checkpoint": str(path), "step": pol.info["step"], "metrics": m, "episodes": recs,
                     "config": pol.info["config"]})
-        print(f"{path}: AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%")
+        print(f"{path}: {metrics_line(m)}")
     summary = summarize_runs(runs)
     reduced = len(eps) < len(ds.episodes)
     doc = {"name": name, "task": args.task, "set": str(eval_set_path(args.task)), "episodes": len(eps),
@@ -324,7 +324,8 @@ def _cmd_eval(args) -> int:
           f"{len(eps)} episodes of the pinned {args.task} set{' (reduced)' if reduced else ''}, "
           f"{'stochastic' if args.stochastic else 'deterministic'} actions"
           f"{' under the stage oracle’s sub-skill task ids (composed teachers)' if args.teachers else ''}, "
-          f"mean ± std over {len(runs)} checkpoint(s) (training seeds).\n\n" + table_markdown({label: {args.task: summary}}, (args.task,)))
+          f"mean ± std over {len(runs)} checkpoint(s) (training seeds).\n\n"
+          + table_markdown({label: {args.task: summary}}, (args.task,)))
     atomic_write_text(out / f"{args.task}.json", json.dumps(doc, indent=1) + "\n")
     atomic_write_text(out / f"{args.task}.md", md)
     print(md)

@@ -9,8 +9,8 @@ where a policy fails, the number of goals reached and the IK failures per goal i
 
 Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
 main task's id (`--stochastic` samples instead; `--teachers`: under the id of the sub-skill the
-stage oracle names, i.e. the composed teachers of SSD, a privileged diagnostic). The env and a deterministic policy are
-deterministic, so the spread of a Table I cell comes from training seeds: pass one checkpoint
+stage oracle names, i.e. the composed teachers of SSD, a privileged diagnostic). The env and a
+deterministic policy are deterministic, so the spread of a Table I cell comes from training seeds: pass one checkpoint
 per seed and the cell is mean ± std over them (population std, as `metrics.summarize_runs`).
 Checkpoints load with `weights_only=True` and are checked against the env's observation layout
 before any weight is read. The env is the evaluation protocol's (speeds, IK, head start, rewards at

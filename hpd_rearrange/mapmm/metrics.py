@@ -47,6 +47,11 @@ def episode_metrics(records: Sequence[Mapping]) -> dict[str, float]:
             "TCR": 100.0 * tc / n, "PSR": 100.0 * ps / n, "episodes": n}
 
 
+def metrics_line(m: Mapping) -> str:
+    """One line of an episode set's metrics, as the CLI prints it."""
+    return f"AIKF {m['AIKF']:.2f}  ABC {m['ABC']:.2f}  TCR {m['TCR']:.0f}%  PSR {m['PSR']:.0f}%"
+
+
 def summarize_runs(runs: Iterable[Sequence[Mapping]], ddof: int = 0) -> dict[str, dict[str, float]]:
     """mean and std of each metric over runs (each run: a list of episode records)."""
     per = [episode_metrics(r) for r in runs]
