@@ -124,10 +124,11 @@ sys.exit(Queue(runs, Paths(Path(sys.argv[1]), Path(sys.argv[2])), {{}}, eval_num
     assert "--resume" in cmd and str(ckpt) in cmd
 
 
-def _fake_result(results, name, task, tcr, ik, seeds_step=100):
+def _fake_result(results, name, task, tcr, ik, seeds_step=100, config=None):
     recs = [{"episode_id": f"e{k}", "ik_failures": ik, "base_collisions": 0, "completed": k < tcr,
              "length": 10, "return": 0.0} for k in range(100)]
-    doc = {"runs": [{"episodes": recs, "step": seeds_step, "config": {"seed": name}}], "episodes": 100,
+    doc = {"runs": [{"episodes": recs, "step": seeds_step, "config": {"seed": name, **(config or {})}}],
+           "episodes": 100,
            "code": {"commit": "abc"}}
     (results / name).mkdir(parents=True, exist_ok=True)
     (results / name / f"{task}.json").write_text(json.dumps(doc))
@@ -237,3 +238,18 @@ def test_state_report_means_over_seeds(tmp_path):
     (tmp_path / state_run("e2e", 0).name / "curve.json").write_text("{}")
     with pytest.raises(ValueError, match="main.json: not valid JSON"):
         build(tmp_path, [0])
+
+
+def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
+    results = tmp_path / "results"
+    cfg = {"sac": {"updates_per_step": 8.0, "lr": 1e-4}, "mapmm": {"seed": 0}, "log": {"run_dir": "a"}}
+    _fake_result(results, tab1_run("ssd", "task2", 0).name, "task2", 10, 0, config=cfg)
+    # other seeds, run folders and priors, and a field the older run lacks, are not differences
+    _fake_result(results, tab1_run("ssd", "task2", 1).name, "task2", 20, 0,
+                 config={**cfg, "mapmm": {"seed": 1}, "log": {"run_dir": "b"}, "bc": {"new_field": 1}})
+    assert build(results, [0, 1])["tab1"]["N²M² + SSD"]["task2"]["seeds"] == 2
+    _fake_result(results, tab1_run("ssd", "task2", 2).name, "task2", 30, 0,
+                 config={**cfg, "sac": {"updates_per_step": 4.0, "lr": 1e-4}})
+    with pytest.raises(ValueError, match=r"ssd_task2_s2/task2.json: one table cell pools runs trained with different "
+                                         r"configs: sac.updates_per_step \(8.0 vs 4.0\)"):
+        build(results, [0, 1, 2])

@@ -62,12 +62,40 @@ def _load(results: Path, run: str, task: str) -> dict | None:
     return doc
 
 
+# Config fields that differ between the seeds of one cell by design.
+PER_SEED_FIELDS = ("seed", "mapmm.seed", "env.seed", "finetune.prior")
+
+
+def _flat(cfg: dict, prefix: str = "") -> dict:
+    out: dict = {}
+    for k, v in cfg.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def config_differences(a: dict, b: dict) -> list[str]:
+    """Dotted fields set in both training configs to different values, apart from the per-seed ones
+    and `log.*` (a field only one has was added to the code between the runs)."""
+    fa, fb = _flat(a), _flat(b)
+    return sorted(k for k in fa.keys() & fb.keys() if fa[k] != fb[k] and k not in PER_SEED_FIELDS
+                  and not k.startswith("log."))
+
+
 def cell(results: Path, run_names: list[str], task: str) -> dict | None:
-    """Pool the runs (one per seed) that have an evaluation on `task`."""
+    """Pool the runs (one per seed) that have an evaluation on `task`; they must have been trained
+    with the same config but for the seed (a stale result of an older setting is an error)."""
     found = [(n, d) for n in run_names if (d := _load(results, n, task)) is not None]
     if not found:
         return None
     per_run = [d["runs"][0] for _, d in found]
+    for (name, _), r in zip(found[1:], per_run[1:], strict=True):
+        diff = config_differences(per_run[0].get("config", {}), r.get("config", {}))
+        if diff:
+            fa, fb = _flat(per_run[0].get("config", {})), _flat(r.get("config", {}))
+            shown = ", ".join(f"{k} ({fa[k]!r} vs {fb[k]!r})" for k in diff[:5])
+            raise ValueError(f"{results / found[0][0] / (task + '.json')} and {results / name / (task + '.json')}: "
+                             f"one table cell pools runs trained with different configs: {shown}; retrain or "
+                             f"move the stale one out of {results}")
     summary = summarize_runs([r["episodes"] for r in per_run])
     return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found),
             "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
