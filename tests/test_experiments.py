@@ -253,3 +253,30 @@ def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
     with pytest.raises(ValueError, match=r"ssd_task2_s2/task2.json: one table cell pools runs trained with different "
                                          r"configs: sac.updates_per_step \(8.0 vs 4.0\)"):
         build(results, [0, 1, 2])
+
+
+def test_progress_writes_the_curves_of_training_runs_only(tmp_path, capsys):
+    from hpd_rearrange.experiments.__main__ import main
+
+    root, results, out = tmp_path / "runs", tmp_path / "results", tmp_path / "progress"
+    run_dir = root / "ssd_task1_s0"
+    run_dir.mkdir(parents=True)
+    hist = [{"step": 640 * k, "update": k, "steps_per_s": 150.0, "success": {"main": 0.1 * k, "pick": None},
+             "return": {"main": 1.0}, "episode_stats": {"main": {"ik_failures": 3.0}}} for k in (1, 2)]
+    (run_dir / "history.json").write_text(json.dumps(hist))
+    args = ["progress", "tab1", "--seeds", "1", "--root", str(root), "--results", str(results), "--out", str(out)]
+    assert main(args) == 0
+    line = capsys.readouterr().out
+    assert "ssd_task1_s0: step 1280, success main 0.20, 150 steps/s" in line and "n2m2" not in line
+    curve = json.loads((out / "ssd_task1_s0_curve_in_progress.json").read_text())
+    assert curve["step"] == [640, 1280] and curve["success"]["main"] == [0.1, 0.2]
+    assert curve["episode_stats"]["ik_failures"] == [[640, 3.0], [1280, 3.0]]
+    # once the run is evaluated its curve lives in the results: the in-progress file goes
+    _fake_result(results, "ssd_task1_s0", "task1", 50, 0)
+    assert main(args) == 0
+    assert not (out / "ssd_task1_s0_curve_in_progress.json").exists()
+    assert "no run of tab1 is training" in capsys.readouterr().out
+    (results / "ssd_task1_s0" / "task1.json").unlink()
+    (run_dir / "history.json").write_text("[{")
+    assert main(args) == 2
+    assert f"{run_dir / 'history.json'}: not a training history" in capsys.readouterr().err

@@ -14,6 +14,10 @@
       notes.md, if present, becomes the Notes section).
   list {tab1,tab2,tab4,ssd_state} [--seeds 3]
       The table's runs and their state (trained / evaluated / checkpoint step).
+  progress {tab1,tab2,tab4,ssd_state} [--seeds 3] [--out eval/mapmm/progress]
+      For the runs still training: the training curve so far into <out>/<run>_curve_in_progress.json
+      (small enough for git) and one status line each; evaluated runs lose that file (their curve
+      is in the results).
 
 Bad arguments: one `error:` line, exit 2.
 """
@@ -67,6 +71,12 @@ def main(argv: list[str] | None = None) -> int:
     ls.add_argument("--seeds", type=positive_int, default=3)
     ls.add_argument("--root", default="runs/experiments")
     ls.add_argument("--results", default=None)
+    pr = sub.add_parser("progress")
+    pr.add_argument("table", choices=TABLES)
+    pr.add_argument("--seeds", type=positive_int, default=3)
+    pr.add_argument("--root", default="runs/experiments")
+    pr.add_argument("--results", default=None)
+    pr.add_argument("--out", default=None, help="default: the results folder's ../progress")
     args = p.parse_args(argv)
     results = Path(args.results) if args.results else _results_root(args.table)
     seeds = list(range(args.seeds))
@@ -87,10 +97,15 @@ def main(argv: list[str] | None = None) -> int:
             write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "")
             print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'} and {out / 'curves.png'}")
             return 0
-        from .queue import Paths, Queue, evaluated, trained
+        from .queue import Paths, Queue, evaluated, trained, write_progress
 
         paths = Paths(Path(args.root), results)
         runs = plan(args.table, seeds)
+        if args.cmd == "progress":
+            out = Path(args.out) if args.out else results.parent / "progress"
+            lines = write_progress(paths, runs, out)
+            print("\n".join(lines) if lines else f"no run of {args.table} is training under {args.root}")
+            return 0
         if args.cmd == "list":
             for run in runs:
                 ck = paths.checkpoint(run)

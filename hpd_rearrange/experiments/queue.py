@@ -102,6 +102,34 @@ def compact_curve(run_dir: Path) -> dict:
     return out
 
 
+def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
+    """For each run that has begun training but is not evaluated yet, write its compact curve so far
+    to <out>/<run>_curve_in_progress.json (small, for git; the finished curve goes to the results);
+    remove that file for runs that are evaluated. Returns one status line per run that has begun."""
+    lines = []
+    for run in runs:
+        in_progress = out / f"{run.name}_curve_in_progress.json"
+        if evaluated(paths, run):
+            in_progress.unlink(missing_ok=True)
+            continue
+        hist = paths.run_dir(run) / "history.json"
+        if not hist.is_file():
+            continue
+        try:
+            curve = compact_curve(paths.run_dir(run))
+        except (json.JSONDecodeError, KeyError) as e:
+            raise ValueError(f"{hist}: not a training history ({e})") from e
+        if not curve["step"]:
+            continue
+        atomic_write_text(in_progress, json.dumps(curve) + "\n")
+        last = json.loads(hist.read_text())[-1]
+        rates = " ".join(f"{t} {v[-1]:.2f}" for t, v in curve["success"].items() if v and v[-1] is not None)
+        speed = last.get("steps_per_s")
+        lines.append(f"{run.name}: step {curve['step'][-1]}, success {rates or '–'}"
+                     + (f", {speed:.0f} steps/s" if speed else "") + f" → {in_progress}")
+    return lines
+
+
 def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executable, num: int | None = None,
              max_steps: int | None = None) -> None:
     """Score the run's last checkpoint on each evaluation task (all episodes, or the first `num`;
