@@ -3,6 +3,7 @@ checks, fine-tuning from a prior checkpoint, and the shipped configs."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -161,8 +162,9 @@ def test_shipped_configs_load_and_never_train_on_evaluation_splits():
     assert paper.policy.resnet == "resnet50" and paper.total_steps == 475_000_000
     assert (paper.ppo.lr, paper.ppo.lr_final, paper.ppo.lr_schedule) == (3e-4, 0.0, "linear")
     assert (paper.policy.hidden_size, paper.policy.num_layers) == (512, 2)
-    # The map-based system's Table I configs: one SAC setting and budget for every method, training
-    # episodes of another seed family than the pinned evaluation sets'.
+    # The map-based system's Table I configs: one SAC setting and budget for every method of a task
+    # (Task 2's differs from Task 1's only in its update ratio), training episodes of another seed
+    # family than the pinned evaluation sets'.
     from hpd_rearrange.mapmm.spec import EVAL_SEEDS
 
     mapmm = {n: c for n, c in cfg.items() if c.env_kind == "mapmm"}
@@ -170,10 +172,13 @@ def test_shipped_configs_load_and_never_train_on_evaluation_splits():
             "mapmm_task2_e2e"} <= set(mapmm)
     for n, c in mapmm.items():
         assert c.mapmm.episode_seed not in EVAL_SEEDS.values(), n
-        assert c.sac == mapmm["mapmm_task1_ssd"].sac and c.total_steps == 1_000_000, n
+        assert c.sac == mapmm[f"mapmm_{n.split('_')[1]}_ssd"].sac and c.total_steps == 1_000_000, n
         assert sum(c.mapmm.tasks.values()) == 64 and c.mapmm.main_task == n.split("_")[1], n
         assert c.ssd.enabled == n.endswith("_ssd") and (c.mapmm.action_mode == "joint") == n.endswith("_e2e"), n
     assert (mapmm["mapmm_task1_ssd"].sac.lr, mapmm["mapmm_task1_ssd"].sac.lr_final) == (1e-4, 1e-6)
+    t1, t2 = mapmm["mapmm_task1_ssd"].sac, mapmm["mapmm_task2_ssd"].sac
+    assert (t1.updates_per_step, t2.updates_per_step) == (4.0, 8.0)
+    assert dataclasses.replace(t2, updates_per_step=t1.updates_per_step) == t1
     assert mapmm["mapmm_task1_ssd"].ssd.coef == 0.05 and mapmm["mapmm_task1_ssd"].sac.batch_size == 256
     # The no-argument run: SSD in state mode, a few minutes on a CPU.
     default = TrainConfig()
