@@ -15,6 +15,16 @@ from pathlib import Path
 USAGE_ERROR = 2  # exit status for bad arguments or bad input files (argparse's own)
 
 
+def flatten_dict(d, prefix: str = "") -> dict:
+    """Nested dicts as one dict of dotted keys ({"a": {"b": 1}} → {"a.b": 1})."""
+    if isinstance(d, dict):
+        out: dict = {}
+        for k, v in d.items():
+            out.update(flatten_dict(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): d}
+
+
 def data_root() -> Path:
     """Folder holding the shipped `scenes/` and `episodes/` (the repository root by default).
 

@@ -90,7 +90,11 @@ def train_command(paths: Paths, run: RunSpec, python: str = sys.executable) -> l
 
 def compact_curve(run_dir: Path) -> dict:
     """step, per-task recent success and return, and the env's episode stats of the main task."""
-    hist = json.loads((run_dir / "history.json").read_text())
+    return compact_history(json.loads((run_dir / "history.json").read_text()))
+
+
+def compact_history(hist: list[dict]) -> dict:
+    """`compact_curve` of an already read history.json."""
     out: dict = {"step": [], "success": {}, "return": {}, "episode_stats": {}}
     for h in hist:
         out["step"].append(h["step"])
@@ -116,13 +120,14 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
         if not hist.is_file():
             continue
         try:
-            curve = compact_curve(paths.run_dir(run))
+            rows = json.loads(hist.read_text())
+            curve = compact_history(rows)
         except (json.JSONDecodeError, KeyError) as e:
             raise ValueError(f"{hist}: not a training history ({e})") from e
         if not curve["step"]:
             continue
         atomic_write_text(in_progress, json.dumps(curve) + "\n")
-        last = json.loads(hist.read_text())[-1]
+        last = rows[-1]
         rates = " ".join(f"{t} {v[-1]:.2f}" for t, v in curve["success"].items() if v and v[-1] is not None)
         speed = last.get("steps_per_s")
         lines.append(f"{run.name}: step {curve['step'][-1]}, success {rates or '–'}"

@@ -14,7 +14,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..io_utils import atomic_write_text, save_figure
+from ..io_utils import atomic_write_text, flatten_dict, save_figure
 from ..mapmm.metrics import METRICS, summarize_runs
 from .plan import FINETUNE, OTHER, SUBSKILL_LABELS, TAB1_METHODS, TASKS, tab1_run, tab2_run, tab4_run
 
@@ -66,19 +66,13 @@ def _load(results: Path, run: str, task: str) -> dict | None:
 PER_SEED_FIELDS = ("seed", "mapmm.seed", "env.seed", "finetune.prior")
 
 
-def _flat(cfg: dict, prefix: str = "") -> dict:
-    out: dict = {}
-    for k, v in cfg.items():
-        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
-    return out
-
-
-def config_differences(a: dict, b: dict) -> list[str]:
-    """Dotted fields set in both training configs to different values, apart from the per-seed ones
-    and `log.*` (a field only one has was added to the code between the runs)."""
-    fa, fb = _flat(a), _flat(b)
-    return sorted(k for k in fa.keys() & fb.keys() if fa[k] != fb[k] and k not in PER_SEED_FIELDS
-                  and not k.startswith("log."))
+def config_differences(a: dict, b: dict) -> list[tuple[str, object, object]]:
+    """(dotted field, value in a, value in b) for the fields set in both training configs to
+    different values, apart from the per-seed ones and `log.*` (a field only one has was added to
+    the code between the runs)."""
+    fa, fb = flatten_dict(a), flatten_dict(b)
+    return [(k, fa[k], fb[k]) for k in sorted(fa.keys() & fb.keys())
+            if fa[k] != fb[k] and k not in PER_SEED_FIELDS and not k.startswith("log.")]
 
 
 def cell(results: Path, run_names: list[str], task: str) -> dict | None:
@@ -91,8 +85,7 @@ def cell(results: Path, run_names: list[str], task: str) -> dict | None:
     for (name, _), r in zip(found[1:], per_run[1:], strict=True):
         diff = config_differences(per_run[0].get("config", {}), r.get("config", {}))
         if diff:
-            fa, fb = _flat(per_run[0].get("config", {})), _flat(r.get("config", {}))
-            shown = ", ".join(f"{k} ({fa[k]!r} vs {fb[k]!r})" for k in diff[:5])
+            shown = ", ".join(f"{k} ({va!r} vs {vb!r})" for k, va, vb in diff[:5])
             raise ValueError(f"{results / found[0][0] / (task + '.json')} and {results / name / (task + '.json')}: "
                              f"one table cell pools runs trained with different configs: {shown}; retrain or "
                              f"move the stale one out of {results}")

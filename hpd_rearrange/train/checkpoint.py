@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from ..contract import ACTION_DIM, TASK_NAMES
-from ..io_utils import atomic_write_bytes
+from ..io_utils import atomic_write_bytes, flatten_dict
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -247,18 +247,9 @@ def load_prior(path: Path | str, algo: str, signature: dict) -> dict:
     return policy_weights(path, ckpt)
 
 
-def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(d, dict):
-        out: dict[str, Any] = {}
-        for k, v in d.items():
-            out.update(_flatten(v, f"{prefix}{k}."))
-        return out
-    return {prefix.rstrip("."): d}
-
-
 def check_architecture(path: Path | str, saved: dict, expected: dict) -> None:
     """Raise CheckpointError listing every field where the saved architecture differs."""
-    a, b = _flatten(saved), _flatten(expected)
+    a, b = flatten_dict(saved), flatten_dict(expected)
     diffs = [f"{k}: checkpoint has {a.get(k, '<missing>')!r}, this run has {b.get(k, '<missing>')!r}"
              for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
     if diffs:
