@@ -68,6 +68,35 @@ def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
     assert stamp == {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}  # nothing redone
 
 
+def test_on_a_new_machine_kept_results_stand_and_only_a_needed_prior_is_trained_again(tmp_path):
+    """Results are kept in git, training folders are not: a run with results but no folder is
+    done, unless a run still to do fine-tunes from its checkpoint; then it is trained again and
+    its new checkpoint scored beside the kept results (reproduction.json)."""
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    b, a = _tiny_runs(48)
+    log = open(os.devnull, "w")
+    assert Queue([a], paths, {}, eval_num=1, log=log).run() == 0
+    kept = paths.result(a, "task1").read_text()
+    import shutil
+
+    shutil.rmtree(paths.root)  # the new machine
+    text = tmp_path / "queue.log"
+    with open(text, "w") as f:
+        assert Queue([a], paths, {}, eval_num=1, log=f).run() == 0  # no dependant: nothing to train
+    assert "evaluated before (its training folder is not here); skipped" in text.read_text()
+    assert not paths.run_dir(a).exists()
+    with open(text, "w") as f:
+        assert Queue([b, a], paths, {}, eval_num=1, log=f).run() == 0
+    said = text.read_text()
+    assert f"{a.name}: evaluated before, but its checkpoint (a fine-tuning prior)" in said
+    assert trained(paths, a) and trained(paths, b) and paths.result(b, "task1").is_file()
+    assert paths.result(a, "task1").read_text() == kept  # the tables' record is not overwritten
+    rep = json.loads((paths.results / a.name / "reproduction.json").read_text())["task1"]
+    assert rep["kept"]["metrics"] == json.loads(kept)["runs"][0]["metrics"]
+    assert rep["retrained"]["step"] == 48 and isinstance(rep["same_episodes"], bool)
+    assert ("the same episodes completed" in said) == rep["same_episodes"]
+
+
 def test_a_run_held_by_another_queue_is_skipped_with_its_dependants(tmp_path):
     paths = Paths(tmp_path / "runs", tmp_path / "results")
     b, a = _tiny_runs(48)

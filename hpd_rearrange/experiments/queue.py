@@ -9,6 +9,10 @@ Each run of the plan goes through two steps, each skipped when its output exists
    1 seed), into <results>/<run>/<task>.json, plus <results>/<run>/curve.json (the training curve, small):
    the results folder (eval/mapmm/results) is what the report reads and what the repository keeps;
    checkpoints stay in <root>.
+The results folder is what a new machine has of a finished run: a run with stored results and
+no training folder is done, unless a run still to do fine-tunes from its checkpoint (Table II);
+then it is trained again (same config and seed) and the new checkpoint is scored beside the kept
+results into <results>/<run>/reproduction.json (the kept records are not overwritten).
 Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
 train at once, each as its own process with one torch thread. A run being trained or scored holds
 an exclusive lock on <root>/<run>/queue.lock (inherited by its training process, so it outlives a
@@ -209,6 +213,7 @@ class Queue:
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _locks: dict[str, int] = field(default_factory=dict)
     _stop: int | None = None
+    _retrained: set[str] = field(default_factory=set)  # evaluated runs trained again for their checkpoint
 
     def _say(self, msg: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=self.log, flush=True)
@@ -229,6 +234,10 @@ class Queue:
             for s, h in old.items():
                 signal.signal(s, h)
 
+    def _needed_as_prior(self, run: RunSpec) -> bool:
+        """Whether a run of the plan that is not evaluated yet fine-tunes from `run`'s checkpoint."""
+        return any(r.prior == run.name and not evaluated(self.paths, r) for r in self.runs)
+
     def _release(self, name: str) -> None:
         fd = self._locks.pop(name, None)
         if fd is not None:
@@ -238,11 +247,21 @@ class Queue:
         pending = []
         done: set[str] = set()
         for r in self.runs:
-            if trained(self.paths, r) and evaluated(self.paths, r):
+            if not evaluated(self.paths, r):
+                pending.append(r)
+            elif trained(self.paths, r):
                 done.add(r.name)
                 self._say(f"{r.name}: trained and evaluated before; skipped")
-            else:
+            elif self._needed_as_prior(r):
+                # Its results are kept (in git), its checkpoint is not (a new machine): a fine-tuning
+                # run needs the checkpoint itself, so train it again, with the same config and seed.
                 pending.append(r)
+                self._retrained.add(r.name)
+                self._say(f"{r.name}: evaluated before, but its checkpoint (a fine-tuning prior) is not in "
+                          f"{self.paths.run_dir(r)}; training it again")
+            else:
+                done.add(r.name)
+                self._say(f"{r.name}: evaluated before (its training folder is not here); skipped")
         failed: set[str] = set()
         busy: set[str] = set()  # held by another queue (and the runs that need them as priors)
         while pending or self._procs:
@@ -310,7 +329,36 @@ class Queue:
 
     def _evaluate(self, run: RunSpec) -> None:
         if evaluated(self.paths, run):
+            if run.name in self._retrained:
+                self._check_reproduction(run)
             return
         self._say(f"{run.name}: evaluating on {', '.join(run.eval_tasks)}")
         evaluate(self.paths, run, self.labels.get(run.name, run.name), num=self.eval_num,
                  max_steps=self.eval_max_steps)
+
+    def _check_reproduction(self, run: RunSpec) -> None:
+        """A run trained again for its checkpoint (its results were kept): score the new checkpoint
+        beside the kept results and write both per task to <results>/<run>/reproduction.json, so a
+        fine-tuning prior that differs from the one in the tables is seen, not assumed away."""
+        again = Paths(self.paths.root, self.paths.run_dir(run) / "reproduction")
+        self._say(f"{run.name}: scoring the retrained checkpoint beside its kept results")
+        evaluate(again, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
+        report = {}
+        for task in run.eval_tasks:
+            kept, new = (_run_metrics(p.result(run, task)) for p in (self.paths, again))
+            report[task] = {"kept": kept, "retrained": new, "same_episodes": kept["completed"] == new["completed"]}
+            self._say(f"{run.name} on {task}: kept {_fmt(kept)}; retrained {_fmt(new)}; "
+                      f"{'the same' if report[task]['same_episodes'] else 'DIFFERENT'} episodes completed")
+        atomic_write_text(self.paths.results / run.name / "reproduction.json", json.dumps(report, indent=1) + "\n")
+
+
+def _run_metrics(path: Path) -> dict:
+    """The metrics of a mapmm evaluation record and which episodes it completed."""
+    rec = json.loads(path.read_text())
+    first = rec["runs"][0]
+    return {"metrics": first["metrics"], "step": first.get("step"),
+            "completed": [e["episode_id"] for e in first["episodes"] if e["completed"]]}
+
+
+def _fmt(m: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in m["metrics"].items() if k != "episodes")
