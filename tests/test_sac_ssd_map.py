@@ -279,3 +279,47 @@ def test_mapmm_config_errors_name_the_field():
         load_config(TrainConfig, None, ["env_kind=mapmm", "algo=sac", "mapmm.tasks={main: 2, juggle: 1}"])
     with pytest.raises(ConfigError, match="sac.updates_per_step"):
         load_config(TrainConfig, None, ["algo=sac", "sac.updates_per_step=0"])
+
+
+def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_id(tmp_path, capsys, monkeypatch):
+    """`mapmm eval --task open`: generated episodes of the sub-skill (not the training seed), played
+    on that sub-skill's rows, so the actor sees its task id; records carry the door's largest angle."""
+    from hpd_rearrange.contract import MAPMM_TASK_NAMES
+    from hpd_rearrange.mapmm.__main__ import main as mapmm_main
+    from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+    from hpd_rearrange.mapmm.generator import generate_episode
+    from hpd_rearrange.train.__main__ import main as train_main
+
+    run = tmp_path / "run"
+    assert train_main([*MAPMM_TINY, f"log.run_dir={run}", "total_steps=32"]) == 0
+    ckpt = str(run / "checkpoints" / "last.pt")
+    seen = []
+    act = CheckpointPolicy.__call__
+
+    def spy(self, obs, env):
+        seen.append(obs["task_id"].argmax(1).unique().tolist())
+        return act(self, obs, env)
+
+    monkeypatch.setattr(CheckpointPolicy, "__call__", spy)
+    assert mapmm_main(["eval", "--task", "open", "--checkpoint", ckpt, "--num", "2", "--seed", "5",
+                       "--out-dir", str(tmp_path / "open")]) == 0
+    monkeypatch.undo()
+    assert seen and all(s == [MAPMM_TASK_NAMES.index("open")] for s in seen)
+    doc = json.loads((tmp_path / "open" / "open.json").read_text())
+    recs = doc["runs"][0]["episodes"]
+    assert [r["episode_id"] for r in recs] == [generate_episode("open", i, 5).episode_id for i in range(2)]
+    assert doc["set"] == "generated open episodes 0–1, seed 5" and not doc["reduced"]
+    for r in recs:
+        assert 0.0 <= r["max_door_angle"] <= generate_episode("open", 0, 5).door.open_angle + 1e-6
+        assert r["goals_reached"] <= 2
+    assert "| Method | open AIKF↓ |" in (tmp_path / "open" / "open.md").read_text()
+    # nonsense combinations: one error line each, nothing written
+    capsys.readouterr()
+    assert mapmm_main(["eval", "--task", "open", "--checkpoint", ckpt, "--teachers", "--num", "1",
+                       "--out-dir", str(tmp_path / "t")]) == 2
+    assert mapmm_main(["eval", "--task", "task1", "--checkpoint", ckpt, "--seed", "3", "--num", "1",
+                       "--out-dir", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(e.startswith("error:") for e in err)
+    assert "--teachers" in err[0] and "pinned set" in err[1]
+    assert not (tmp_path / "t").exists() and not (tmp_path / "s").exists()

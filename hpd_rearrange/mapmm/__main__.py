@@ -20,11 +20,13 @@
       failures; --mp4 also writes a video.
   bench [--envs 32 64 128 256] [--steps 200] [--task task1] [--threads 1]
       Env steps/s of MapMMVecEnv in one process with uniform random actions.
-  eval --task {task1,task2} --checkpoint A.pt [B.pt ...] [--name NAME] [--num N] [--stochastic]
-       [--teachers] [--out-dir DIR]
+  eval --task {task1,task2,navigate,avoid,pick,place,open} --checkpoint A.pt [B.pt ...] [--name NAME]
+       [--num N] [--seed S] [--stochastic] [--teachers] [--out-dir DIR]
       Score SAC checkpoints (one per training seed) on the pinned evaluation set: AIKF, ABC, TCR,
       PSR per checkpoint and mean ± std over them, in Table I's layout; writes <DIR>/<task>.json
       (records, metrics, each checkpoint's step and config, code version) and <DIR>/<task>.md.
+      A sub-skill is scored on N freshly generated episodes of it (default 100, seed S, default
+      2001; training draws seed 0) under its own task id.
       Default DIR: runs/eval/mapmm/<name>. --teachers: act under the task id of the sub-skill the
       (privileged) stage oracle names at each step instead of the main task's: the SSD teachers
       composed by the oracle, to tell a weak teacher from a weak distillation.
@@ -39,6 +41,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..contract import MAPMM_SUBSKILLS
 from ..io_utils import (
     CliParser,
     atomic_write_text,
@@ -49,7 +52,16 @@ from ..io_utils import (
     positive_int,
 )
 from ..scenes.spec import SpecError
-from .spec import EVAL_SEEDS, MAIN_TASKS, MapDataset, eval_dir, eval_set_path, load_dataset, load_eval_set
+from .spec import (
+    EVAL_SEEDS,
+    MAIN_TASKS,
+    SUBSKILL_EVAL_SEED,
+    MapDataset,
+    eval_dir,
+    eval_set_path,
+    load_dataset,
+    load_eval_set,
+)
 
 
 def _load(arg: str) -> MapDataset:
@@ -302,27 +314,42 @@ def _cmd_eval(args) -> int:
                     for k, c in enumerate(args.checkpoint)]
     except CheckpointError as e:
         return cli_error(e)
-    ds = load_eval_set(args.task)
-    eps = ds.episodes[:args.num] if args.num else ds.episodes
+    if args.task in MAPMM_SUBSKILLS:
+        from .generator import generate_episode
+
+        if args.teachers:
+            return cli_error("eval: --teachers composes sub-skills on main-task episodes; "
+                             f"{args.task!r} episodes already play under their own task id")
+        seed = SUBSKILL_EVAL_SEED if args.seed is None else args.seed
+        eps = [generate_episode(args.task, i, seed) for i in range(args.num or 100)]
+        main_task, reduced = ("task2" if args.task == "open" else "task1"), False
+        set_name = f"generated {args.task} episodes 0–{len(eps) - 1}, seed {seed}"
+    else:
+        if args.seed is not None:
+            return cli_error(f"eval: --seed generates sub-skill episodes; {args.task} has a pinned set")
+        ds = load_eval_set(args.task)
+        eps = ds.episodes[:args.num] if args.num else ds.episodes
+        main_task, reduced = args.task, bool(args.num) and len(eps) < len(ds.episodes)
+        set_name = str(eval_set_path(args.task))
     runs, per = [], []
     t0 = time.time()
     for path, pol in zip(args.checkpoint, policies, strict=True):
-        recs = play_episodes(eps, args.task, pol, num_envs=args.envs, progress=True, desc=Path(path).name)
+        recs = play_episodes(eps, main_task, pol, num_envs=args.envs, progress=True, desc=Path(path).name)
         m = episode_metrics(recs)
         runs.append(recs)
         per.append({"checkpoint": str(path), "step": pol.info["step"], "metrics": m, "episodes": recs,
                     "config": pol.info["config"]})
         print(f"{path}: {metrics_line(m)}")
     summary = summarize_runs(runs)
-    reduced = len(eps) < len(ds.episodes)
-    doc = {"name": name, "task": args.task, "set": str(eval_set_path(args.task)), "episodes": len(eps),
+    doc = {"name": name, "task": args.task, "set": set_name, "episodes": len(eps),
            "reduced": reduced, "stochastic": args.stochastic, "teachers": args.teachers,
            "seconds": round(time.time() - t0, 1),
            "summary": summary, "runs": per, "code": code_version()}
     label = name + (f" ({len(runs)} seed{'s' if len(runs) != 1 else ''})" if len(runs) != 3 else "")
     md = (f"# Map-based system: {name} on {args.task}\n\n"
-          f"{len(eps)} episodes of the pinned {args.task} set{' (reduced)' if reduced else ''}, "
-          f"{'stochastic' if args.stochastic else 'deterministic'} actions"
+          + (f"{len(eps)} episodes of the pinned {args.task} set{' (reduced)' if reduced else ''}, "
+             if args.task in MAIN_TASKS else f"{len(eps)} {set_name} (under the {args.task} task id), ")
+          + f"{'stochastic' if args.stochastic else 'deterministic'} actions"
           f"{' under the stage oracle’s sub-skill task ids (composed teachers)' if args.teachers else ''}, "
           f"mean ± std over {len(runs)} checkpoint(s) (training seeds).\n\n"
           + table_markdown({label: {args.task: summary}}, (args.task,)))
@@ -368,10 +395,14 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--task", choices=MAIN_TASKS, default="task1")
     b.add_argument("--threads", type=positive_int, default=1)
     e = sub.add_parser("eval", help="score SAC checkpoints on an evaluation set (Table I layout)")
-    e.add_argument("--task", choices=MAIN_TASKS, required=True)
+    e.add_argument("--task", choices=(*MAIN_TASKS, *MAPMM_SUBSKILLS), required=True,
+                   help="a main task (its pinned set) or a sub-skill (generated episodes, see --seed)")
     e.add_argument("--checkpoint", nargs="+", required=True, help="one checkpoint per training seed")
     e.add_argument("--name", default=None, help="row name (default: the first checkpoint's run folder)")
-    e.add_argument("--num", type=positive_int, default=None, help="only the first N episodes (a reduced run)")
+    e.add_argument("--num", type=positive_int, default=None,
+                   help="only the first N episodes (a reduced run); a sub-skill: N episodes (default 100)")
+    e.add_argument("--seed", type=non_negative_int, default=None,
+                   help=f"a sub-skill's episode seed (default {SUBSKILL_EVAL_SEED}; training draws seed 0)")
     e.add_argument("--envs", type=positive_int, default=100)
     e.add_argument("--stochastic", action="store_true", help="sample actions instead of tanh(mean)")
     e.add_argument("--teachers", action="store_true",

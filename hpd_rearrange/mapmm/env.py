@@ -125,11 +125,12 @@ class MapMMVecEnv:
         if self.fixed_episodes is not None:
             if not self.fixed_episodes:
                 raise ValueError("episodes: an empty list")
-            if any(i != 0 for i in index):
-                raise ValueError("episodes: a fixed episode list plays on main rows only")
-            bad = [e.episode_id for e in self.fixed_episodes if e.task != cfg.main_task]
+            if len(set(self._row_task)) != 1:
+                raise ValueError("episodes: a fixed episode list plays on the rows of one task only, "
+                                 f"not on {sorted(set(self._row_task))}")
+            bad = [e.episode_id for e in self.fixed_episodes if e.task != self._row_task[0]]
             if bad:
-                raise ValueError(f"episodes: {bad[0]!r} is not a {cfg.main_task} episode")
+                raise ValueError(f"episodes: {bad[0]!r} is not a {self._row_task[0]} episode")
         spaces = {k: gym.spaces.Box(-np.inf, np.inf, (d,), np.float32) for k, d in STATE_KEYS.items()}
         spaces["task_id"] = gym.spaces.Box(0.0, 1.0, (len(MAPMM_TASK_NAMES),), np.float32)
         spaces["local_map"] = gym.spaces.Box(0.0, 1.0, (1, MAP_CELLS, MAP_CELLS), np.float32)

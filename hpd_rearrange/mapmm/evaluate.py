@@ -1,11 +1,13 @@
 """Scoring base policies of the map-based system on its pinned evaluation sets, in Table I's layout.
 
 A policy is anything with `act(obs, env) -> (N, 2) action tensor` for a `MapMMVecEnv` playing
-fixed episodes on its main rows. `play_episodes` plays every episode once (rows run in parallel,
+fixed episodes: main-task episodes on main rows, or a sub-skill's generated episodes on that
+sub-skill's rows (the policy then observes the sub-skill's task id, as in training). `play_episodes` plays every episode once (rows run in parallel,
 `num_envs` at a time) and returns one record per episode: episode id, IK failures, base
 collisions, completed, length and return — the input of `metrics.episode_metrics` — and, to see
 where a policy fails, the number of goals reached and the IK failures per goal it was working on
-(`ik_failures_by_goal`, e.g. {"door_open": 17, "pick": 3}).
+(`ik_failures_by_goal`, e.g. {"door_open": 17, "pick": 3}), and in episodes with a door the
+largest angle it was opened to (`max_door_angle`, rad; its goal is `door.open_angle`).
 
 Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
 main task's id (`--stochastic` samples instead; `--teachers`: under the id of the sub-skill the
@@ -89,13 +91,16 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
     if set(overrides) - set(ACTION_FIELDS):
         raise ValueError(f"policy env_overrides {sorted(set(overrides) - set(ACTION_FIELDS))}: only {ACTION_FIELDS} "
                          "may differ from the evaluation env")
+    task = episodes[0].task
+    rows_of = "main" if task == main_task else task  # a sub-skill's episodes play on its own rows
     for start in range(0, len(episodes), num_envs):
         chunk = list(episodes[start:start + num_envs])
-        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={"main": len(chunk)}, **overrides), episodes=chunk)
+        env = MapMMVecEnv(MapMMConfig(main_task=main_task, tasks={rows_of: len(chunk)}, **overrides), episodes=chunk)
         obs = env.reset(seed=0)
         live = torch.ones(len(chunk), dtype=torch.bool)
         rows = torch.arange(len(chunk))
         by_goal: list[dict[str, int]] = [{} for _ in chunk]  # IK failures per goal the row was working on
+        door_max = torch.zeros(len(chunk))
         while live.any():
             goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
             action = policy(obs, env)
@@ -108,6 +113,7 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                     tr.grip.append(env.achieved_world()[r, :2].tolist())
             obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
             done = (term | trunc) & live
+            door_max = torch.where(live, torch.maximum(door_max, info["door_angle"]), door_max)
             for r in (info["ik_failure"] & live).nonzero().flatten().tolist():
                 name = GOAL_NAMES[int(goal[r])]
                 by_goal[r][name] = by_goal[r].get(name, 0) + 1
@@ -128,6 +134,8 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                                       "return": round(float(info["episode_return"][r]), 4),
                                       "goals_reached": int(info["goal_index"][r]),
                                       "ik_failures_by_goal": by_goal[r]}
+                if chunk[r].door is not None:
+                    records[start + r]["max_door_angle"] = round(float(door_max[r]), 4)
                 if bar is not None:
                     bar.update(1)
             live &= ~done

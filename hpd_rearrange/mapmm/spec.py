@@ -36,6 +36,7 @@ GOAL_NAMES = ("pick", "door_grasp", "door_open", "place")
 # Canvas of every floor plan (m): one size for every task so maps of different episodes batch.
 CANVAS = (14.0, 8.0)
 EVAL_SEEDS = {"task1": 1001, "task2": 1002}  # the shipped evaluation sets; training uses other seeds
+SUBSKILL_EVAL_SEED = 2001  # sub-skill evaluation episodes (generated, not shipped; training draws seed 0)
 
 Pose = tuple[float, float, float, float, float, float, float]
 
