@@ -1,0 +1,148 @@
+"""Where and how a SAC checkpoint fails the opening sub-skill of the map-based system.
+
+    python scripts/mapmm_open_pull.py CKPT [CKPT ...] [--reactive L] [--num 100] [--seed 2001] --out FILE.json
+
+Plays each checkpoint deterministically (tanh of the mean) on `--num` freshly generated `open`
+episodes (seed 2001 by default; training draws seed 0) on open rows, as `mapmm eval --task open`
+does, and records per episode: the outcome (goals reached, how it ended, the largest door angle),
+the start geometry (door swing sign, distance and bearing from the start pose to the handle,
+obstacle count) and, during the pull (`door_open`), the commanded forward speed and yaw rate and
+where the desired gripper pose is relative to the base (distance, bearing off the base heading),
+averaged over the whole pull of a success and over the 10 steps before the first IK failure of the
+pull of a failure. Writes per checkpoint a summary (success, grasp rate, success by sign, the pull
+statistics) and the records. `--reactive L` adds the reactive reference (look-ahead L steps, A* on
+the privileged grid; `mapmm reference --reactive`) played through the same measurement, to show
+what a pull that works looks like.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hpd_rearrange.io_utils import atomic_write_text
+from hpd_rearrange.mapmm.config import MapMMConfig
+from hpd_rearrange.mapmm.env import GOAL_NAMES, MapMMVecEnv
+from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+from hpd_rearrange.mapmm.generator import generate_episode
+from hpd_rearrange.mapmm.spec import SUBSKILL_EVAL_SEED
+from hpd_rearrange.mapmm.tasks import FAILURE_LIMIT
+
+OPEN = GOAL_NAMES.index("door_open")
+BEFORE = 10  # steps before the first failure of the pull that describe a failing pull
+
+
+def _ended(info, trunc, i) -> str:
+    if bool(info["success"][i]):
+        return "success"
+    if int(info["ik_failures"][i]) >= FAILURE_LIMIT:
+        return "ik_limit"
+    if int(info["base_collisions"][i]) >= FAILURE_LIMIT:
+        return "collision_limit"
+    return "truncated" if bool(trunc[i]) else "stalled"
+
+
+def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
+    """(records, the checkpoint's training step); an int instead of a path: the reactive reference
+    with that look-ahead."""
+    if isinstance(ckpt, int):
+        from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+
+        pol, step = _ReactiveOnEnv(ckpt), None
+        pol.env_overrides = {}
+    else:
+        pol = CheckpointPolicy(ckpt)
+        step = int(pol.info["step"])
+    eps = [generate_episode("open", i, seed) for i in range(num)]
+    env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"open": num}, **pol.env_overrides), episodes=eps)
+    obs = env.reset(seed=0)
+    live = torch.ones(num, dtype=torch.bool)
+    rows = torch.arange(num)
+    pull: list[list[tuple]] = [[] for _ in range(num)]  # (v, w, distance, bearing, ik_failure) per pull step
+    door_max = torch.zeros(num)
+    records: list[dict | None] = [None] * num
+    while live.any():
+        goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
+        action = pol(obs, env)
+        desired, base = env.motion.desired.clone(), env.base.clone()
+        obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
+        door_max = torch.where(live, torch.maximum(door_max, info["door_angle"]), door_max)
+        for i in (live & (goal == OPEN)).nonzero().flatten().tolist():
+            dx, dy = float(desired[i, 0] - base[i, 0]), float(desired[i, 1] - base[i, 1])
+            bearing = math.remainder(math.atan2(dy, dx) - float(base[i, 2]), math.tau)
+            pull[i].append((float(action[i, 0]), float(action[i, 1]), math.hypot(dx, dy), bearing,
+                            bool(info["ik_failure"][i])))
+        for i in ((term | trunc) & live).nonzero().flatten().tolist():
+            ep, d = eps[i], eps[i].door
+            hx = d.hinge[0] + d.handle_offset * math.cos(d.closed_yaw)
+            hy = d.hinge[1] + d.handle_offset * math.sin(d.closed_yaw)
+            sx, sy, syaw = ep.robot_start
+            first = next((k for k, p in enumerate(pull[i]) if p[4]), None)
+            records[i] = {"episode_id": ep.episode_id, "ended": _ended(info, trunc, i),
+                          "goals_reached": int(info["goal_index"][i]), "ik_failures": int(info["ik_failures"][i]),
+                          "max_door_angle": round(float(door_max[i]), 4), "sign": d.sign,
+                          "start_distance": round(math.hypot(hx - sx, hy - sy), 3),
+                          "start_bearing": round(math.remainder(math.atan2(hy - sy, hx - sx) - syaw, math.tau), 3),
+                          "obstacles": sum(b.kind == "obstacle" for b in ep.boxes),
+                          "pull_steps": len(pull[i]), "first_pull_failure": first,
+                          "pull": _pull_stats(pull[i] if bool(info["success"][i]) else
+                                              pull[i][max(0, (first or 0) - BEFORE):first or 0])}
+        live &= ~((term | trunc) & live)
+    return [r for r in records if r is not None], step
+
+
+def _pull_stats(steps: list[tuple]) -> dict | None:
+    if not steps:
+        return None
+    h = np.asarray(steps, dtype=float)
+    return {"abs_v": round(float(np.abs(h[:, 0]).mean()), 3), "v": round(float(h[:, 0].mean()), 3),
+            "abs_w": round(float(np.abs(h[:, 1]).mean()), 3), "saturated": round(float((np.abs(h[:, :2]) > 0.95).mean()), 3),
+            "distance": round(float(h[:, 2].mean()), 3), "bearing_deg": round(float(np.degrees(np.abs(h[:, 3])).mean()), 1)}
+
+
+def summarize(records: list[dict]) -> dict:
+    grasped = [r for r in records if r["goals_reached"] >= 1]
+
+    def rate(rs):
+        return f"{sum(r['ended'] == 'success' for r in rs)}/{len(rs)}"
+
+    def mean_pull(rs):
+        stats = [r["pull"] for r in rs if r["pull"]]
+        return {k: round(float(np.mean([s[k] for s in stats])), 3) for k in stats[0]} if stats else None
+
+    succ = [r for r in records if r["ended"] == "success"]
+    fail = [r for r in grasped if r["ended"] != "success"]
+    return {"success": rate(records), "grasped": len(grasped), "success_given_grasp": rate(grasped),
+            "grasped_success_by_sign": {str(s): rate([r for r in grasped if r["sign"] == s]) for s in (-1.0, 1.0)},
+            "pull_failures_ended": {k: sum(r["ended"] == k for r in fail) for k in sorted({r["ended"] for r in fail})},
+            "pull_of_successes": mean_pull(succ), "pull_before_first_failure": mean_pull(fail),
+            "median_max_door_angle_of_pull_failures": (round(float(np.median([r["max_door_angle"] for r in fail])), 3)
+                                                       if fail else None)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("checkpoints", nargs="*")
+    p.add_argument("--reactive", type=int, default=None, metavar="L")
+    p.add_argument("--num", type=int, default=100)
+    p.add_argument("--seed", type=int, default=SUBSKILL_EVAL_SEED)
+    p.add_argument("--out", required=True)
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    doc = {"episodes": f"generated open episodes 0–{args.num - 1}, seed {args.seed}", "checkpoints": []}
+    players = [*args.checkpoints, *([args.reactive] if args.reactive else [])]
+    for c in players:
+        recs, step = play(c, args.num, args.seed)
+        name = c if isinstance(c, str) else f"reactive reference, look-ahead {c}"
+        doc["checkpoints"].append({"checkpoint": name, "step": step, "summary": summarize(recs), "records": recs})
+        print(f"{name} (step {step}): {json.dumps(doc['checkpoints'][-1]['summary'])}")
+    atomic_write_text(Path(args.out), json.dumps(doc, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
