@@ -1,6 +1,7 @@
 """Where and how a SAC checkpoint fails the opening sub-skill of the map-based system.
 
     python scripts/mapmm_open_pull.py CKPT [CKPT ...] [--reactive L] [--num 100] [--seed 2001] --out FILE.json
+           [--draw K [K ...] --png FILE.png]
 
 Plays each checkpoint deterministically (tanh of the mean) on `--num` freshly generated `open`
 episodes (seed 2001 by default; training draws seed 0) on open rows, as `mapmm eval --task open`
@@ -12,7 +13,9 @@ averaged over the whole pull of a success and over the 10 steps before the first
 pull of a failure. Writes per checkpoint a summary (success, grasp rate, success by sign, the pull
 statistics) and the records. `--reactive L` adds the reactive reference (look-ahead L steps, A* on
 the privileged grid; `mapmm reference --reactive`) played through the same measurement, to show
-what a pull that works looks like.
+what a pull that works looks like. `--draw K ...` also draws those episodes (indices) as played by
+the last checkpoint given, top-down in a grid (base and gripper paths, IK failures, the leaf where
+it stopped), into `--png`.
 """
 
 from __future__ import annotations
@@ -125,6 +128,39 @@ def summarize(records: list[dict]) -> dict:
                                                        if fail else None)}
 
 
+def draw(ckpt: str, indices: list[int], seed: int, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hpd_rearrange.mapmm.draw import Trace, draw_episode
+    from hpd_rearrange.mapmm.evaluate import play_episodes
+
+    eps = [generate_episode("open", i, seed) for i in indices]
+    traces = {k: Trace() for k in range(len(eps))}
+    recs = play_episodes(eps, "task2", CheckpointPolicy(ckpt), traces=traces)
+    cols = min(3, len(eps))
+    rows = (len(eps) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
+    for k, (ep, rec) in enumerate(zip(eps, recs, strict=True)):
+        ax = axes[k // cols][k % cols]
+        tr = traces[k]
+        draw_episode(ax, ep, tr, door_angle=tr.door_angle[-1] if tr.door_angle else None)
+        hx, hy = ep.door.hinge
+        ax.set_xlim(hx - 3.0, hx + 1.0)
+        ax.set_ylim(hy - 2.5, hy + 2.5)
+        ax.set_title(f"{ep.episode_id} (sign {ep.door.sign:+.0f}): {'completed' if rec['completed'] else 'failed'}, "
+                     f"door {rec['max_door_angle']:.2f} of {ep.door.open_angle:.2f} rad, IK failures {rec['ik_failures']}",
+                     fontsize=8)
+    for k in range(len(eps), rows * cols):
+        axes[k // cols][k % cols].axis("off")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=80)
+    print(f"wrote {out}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("checkpoints", nargs="*")
@@ -132,7 +168,11 @@ def main() -> None:
     p.add_argument("--num", type=int, default=100)
     p.add_argument("--seed", type=int, default=SUBSKILL_EVAL_SEED)
     p.add_argument("--out", required=True)
+    p.add_argument("--draw", type=int, nargs="+", default=None, metavar="K")
+    p.add_argument("--png", default=None)
     args = p.parse_args()
+    if args.draw and not (args.png and args.checkpoints):
+        p.error("--draw needs --png and at least one checkpoint")
     torch.set_num_threads(1)
     doc = {"episodes": f"generated open episodes 0–{args.num - 1}, seed {args.seed}", "checkpoints": []}
     players = [*args.checkpoints, *([args.reactive] if args.reactive else [])]
@@ -142,6 +182,8 @@ def main() -> None:
         doc["checkpoints"].append({"checkpoint": name, "step": step, "summary": summarize(recs), "records": recs})
         print(f"{name} (step {step}): {json.dumps(doc['checkpoints'][-1]['summary'])}")
     atomic_write_text(Path(args.out), json.dumps(doc, indent=1) + "\n")
+    if args.draw:
+        draw(args.checkpoints[-1], args.draw, args.seed, Path(args.png))
 
 
 if __name__ == "__main__":
