@@ -5,6 +5,7 @@ map-based system's training / evaluation path end to end (tiny sizes)."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -313,6 +314,20 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
         assert 0.0 <= r["max_door_angle"] <= generate_episode("open", 0, 5).door.open_angle + 1e-6
         assert r["goals_reached"] <= 2
     assert "| Method | open AIKF↓ |" in (tmp_path / "open" / "open.md").read_text()
+    # scripts/mapmm_open_pull.py measures the same episodes the same way, and adds the pull
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("open_pull", Path(__file__).parents[1] / "scripts" / "mapmm_open_pull.py")
+    pull = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pull)
+    mine, step = pull.play(ckpt, 2, 5)
+    assert step == 32 and [r["episode_id"] for r in mine] == [r["episode_id"] for r in recs]
+    for a, b in zip(mine, recs, strict=True):
+        assert a["max_door_angle"] == b["max_door_angle"] and (a["ended"] == "success") == b["completed"]
+        assert a["goals_reached"] == b["goals_reached"] and a["pull_steps"] >= 0
+    summary = pull.summarize(mine)
+    assert summary["success"] == f"{sum(r['completed'] for r in recs)}/2"
+    assert summary["grasped"] == sum(r["goals_reached"] >= 1 for r in recs)
     # nonsense combinations: one error line each, nothing written
     capsys.readouterr()
     assert mapmm_main(["eval", "--task", "open", "--checkpoint", ckpt, "--teachers", "--num", "1",
