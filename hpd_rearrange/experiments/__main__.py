@@ -114,8 +114,9 @@ def main(argv: list[str] | None = None) -> int:
                     from ..train.checkpoint import load_checkpoint
 
                     step = str(load_checkpoint(ck)["step"])
-                print(f"{run.name:36s} trained={trained(paths, run)!s:5s} evaluated={evaluated(paths, run)!s:5s} "
-                      f"step={step}")
+                done, scored = trained(paths, run), evaluated(paths, run)
+                note = "  (results kept; its training folder is not here)" if scored and not done else ""
+                print(f"{run.name:36s} trained={done!s:5s} evaluated={scored!s:5s} step={step}{note}")
             return 0
         return Queue(runs, paths, _labels(runs), parallel=args.parallel).run()
     except ValueError as e:
