@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io_utils import atomic_write_text
+from ..mapmm.metrics import metrics_line
 from .plan import RunSpec
 
 
@@ -347,7 +348,8 @@ class Queue:
         for task in run.eval_tasks:
             kept, new = (_run_metrics(p.result(run, task)) for p in (self.paths, again))
             report[task] = {"kept": kept, "retrained": new, "same_episodes": kept["completed"] == new["completed"]}
-            self._say(f"{run.name} on {task}: kept {_fmt(kept)}; retrained {_fmt(new)}; "
+            self._say(f"{run.name} on {task}: kept {metrics_line(kept['metrics'])}; retrained "
+                      f"{metrics_line(new['metrics'])}; "
                       f"{'the same' if report[task]['same_episodes'] else 'DIFFERENT'} episodes completed")
         atomic_write_text(self.paths.results / run.name / "reproduction.json", json.dumps(report, indent=1) + "\n")
 
@@ -359,6 +361,3 @@ def _run_metrics(path: Path) -> dict:
     return {"metrics": first["metrics"], "step": first.get("step"),
             "completed": [e["episode_id"] for e in first["episodes"] if e["completed"]]}
 
-
-def _fmt(m: dict) -> str:
-    return ", ".join(f"{k} {v}" for k, v in m["metrics"].items() if k != "episodes")
