@@ -29,9 +29,8 @@ import numpy as np
 import torch
 
 from hpd_rearrange.io_utils import atomic_write_text
-from hpd_rearrange.mapmm.config import MapMMConfig
-from hpd_rearrange.mapmm.env import GOAL_NAMES, MapMMVecEnv
-from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+from hpd_rearrange.mapmm.env import GOAL_NAMES
+from hpd_rearrange.mapmm.evaluate import CheckpointPolicy, play_episodes
 from hpd_rearrange.mapmm.generator import generate_episode
 from hpd_rearrange.mapmm.spec import SUBSKILL_EVAL_SEED
 from hpd_rearrange.mapmm.tasks import FAILURE_LIMIT
@@ -40,14 +39,14 @@ OPEN = GOAL_NAMES.index("door_open")
 BEFORE = 10  # steps before the first failure of the pull that describe a failing pull
 
 
-def _ended(info, trunc, i) -> str:
-    if bool(info["success"][i]):
+def _ended(rec: dict) -> str:
+    if rec["completed"]:
         return "success"
-    if int(info["ik_failures"][i]) >= FAILURE_LIMIT:
+    if rec["ik_failures"] >= FAILURE_LIMIT:
         return "ik_limit"
-    if int(info["base_collisions"][i]) >= FAILURE_LIMIT:
+    if rec["base_collisions"] >= FAILURE_LIMIT:
         return "collision_limit"
-    return "truncated" if bool(trunc[i]) else "stalled"
+    return "truncated" if rec["truncated"] else "stalled"
 
 
 def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
@@ -57,46 +56,37 @@ def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
         from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
 
         pol, step = _ReactiveOnEnv(ckpt), None
-        pol.env_overrides = {}
     else:
         pol = CheckpointPolicy(ckpt)
         step = int(pol.info["step"])
     eps = [generate_episode("open", i, seed) for i in range(num)]
-    env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"open": num}, **pol.env_overrides), episodes=eps)
-    obs = env.reset(seed=0)
-    live = torch.ones(num, dtype=torch.bool)
-    rows = torch.arange(num)
     pull: list[list[tuple]] = [[] for _ in range(num)]  # (v, w, distance, bearing, ik_failure) per pull step
-    door_max = torch.zeros(num)
-    records: list[dict | None] = [None] * num
-    while live.any():
-        goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
-        action = pol(obs, env)
-        desired, base = env.motion.desired.clone(), env.base.clone()
-        obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
-        door_max = torch.where(live, torch.maximum(door_max, info["door_angle"]), door_max)
-        for i in (live & (goal == OPEN)).nonzero().flatten().tolist():
-            dx, dy = float(desired[i, 0] - base[i, 0]), float(desired[i, 1] - base[i, 1])
-            bearing = math.remainder(math.atan2(dy, dx) - float(base[i, 2]), math.tau)
-            pull[i].append((float(action[i, 0]), float(action[i, 1]), math.hypot(dx, dy), bearing,
-                            bool(info["ik_failure"][i])))
-        for i in ((term | trunc) & live).nonzero().flatten().tolist():
-            ep, d = eps[i], eps[i].door
-            hx = d.hinge[0] + d.handle_offset * math.cos(d.closed_yaw)
-            hy = d.hinge[1] + d.handle_offset * math.sin(d.closed_yaw)
-            sx, sy, syaw = ep.robot_start
-            first = next((k for k, p in enumerate(pull[i]) if p[4]), None)
-            records[i] = {"episode_id": ep.episode_id, "ended": _ended(info, trunc, i),
-                          "goals_reached": int(info["goal_index"][i]), "ik_failures": int(info["ik_failures"][i]),
-                          "max_door_angle": round(float(door_max[i]), 4), "sign": d.sign,
-                          "start_distance": round(math.hypot(hx - sx, hy - sy), 3),
-                          "start_bearing": round(math.remainder(math.atan2(hy - sy, hx - sx) - syaw, math.tau), 3),
-                          "obstacles": sum(b.kind == "obstacle" for b in ep.boxes),
-                          "pull_steps": len(pull[i]), "first_pull_failure": first,
-                          "pull": _pull_stats(pull[i] if bool(info["success"][i]) else
-                                              pull[i][max(0, (first or 0) - BEFORE):first or 0])}
-        live &= ~((term | trunc) & live)
-    return [r for r in records if r is not None], step
+
+    def on_step(start, obs, action, goal, info, live):
+        # the desired gripper pose in the base frame, as the policy observed it before acting
+        desired = obs["desired_pose"]
+        for r in (live & (goal == OPEN)).nonzero().flatten().tolist():
+            dx, dy = float(desired[r, 0]), float(desired[r, 1])
+            pull[start + r].append((float(action[r, 0]), float(action[r, 1]), math.hypot(dx, dy),
+                                    math.atan2(dy, dx), bool(info["ik_failure"][r])))
+
+    played = play_episodes(eps, "task2", pol, on_step=on_step)
+    records = []
+    for i, (ep, rec) in enumerate(zip(eps, played, strict=True)):
+        d = ep.door
+        hx = d.hinge[0] + d.handle_offset * math.cos(d.closed_yaw)
+        hy = d.hinge[1] + d.handle_offset * math.sin(d.closed_yaw)
+        sx, sy, syaw = ep.robot_start
+        first = next((k for k, p in enumerate(pull[i]) if p[4]), None)
+        records.append({"episode_id": ep.episode_id, "ended": _ended(rec), "goals_reached": rec["goals_reached"],
+                        "ik_failures": rec["ik_failures"], "max_door_angle": rec["max_door_angle"], "sign": d.sign,
+                        "start_distance": round(math.hypot(hx - sx, hy - sy), 3),
+                        "start_bearing": round(math.remainder(math.atan2(hy - sy, hx - sx) - syaw, math.tau), 3),
+                        "obstacles": sum(b.kind == "obstacle" for b in ep.boxes),
+                        "pull_steps": len(pull[i]), "first_pull_failure": first,
+                        "pull": _pull_stats(pull[i] if rec["completed"] else
+                                            pull[i][max(0, (first or 0) - BEFORE):first or 0])})
+    return records, step
 
 
 def _pull_stats(steps: list[tuple]) -> dict | None:
@@ -135,7 +125,6 @@ def draw(ckpt: str, indices: list[int], seed: int, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from hpd_rearrange.mapmm.draw import Trace, draw_episode
-    from hpd_rearrange.mapmm.evaluate import play_episodes
 
     eps = [generate_episode("open", i, seed) for i in indices]
     traces = {k: Trace() for k in range(len(eps))}

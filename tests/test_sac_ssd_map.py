@@ -314,6 +314,22 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
         assert 0.0 <= r["max_door_angle"] <= generate_episode("open", 0, 5).door.open_angle + 1e-6
         assert r["goals_reached"] <= 2
     assert "| Method | open AIKF↓ |" in (tmp_path / "open" / "open.md").read_text()
+    # play_episodes' on_step hook sees every step of every episode once, while it is live
+    from hpd_rearrange.mapmm.evaluate import play_episodes
+
+    eps = [generate_episode("open", i, 5) for i in range(2)]
+    live_steps = [0, 0]
+
+    def count(start, obs, action, goal, info, live):
+        assert obs["desired_pose"].shape == (len(eps), 7) and action.shape == (len(eps), 2)
+        for r in live.nonzero().flatten().tolist():
+            live_steps[start + r] += 1
+
+    hooked = play_episodes(eps, "task2", CheckpointPolicy(ckpt), on_step=count)
+    assert hooked == recs and live_steps == [r["length"] for r in recs]
+    for r in recs:  # the step limit ends an episode only when nothing else did
+        assert isinstance(r["truncated"], bool)
+        assert not r["truncated"] or (not r["completed"] and r["ik_failures"] < 20 and r["base_collisions"] < 20)
     # scripts/mapmm_open_pull.py measures the same episodes the same way, and adds the pull
     import importlib.util
 
@@ -324,7 +340,7 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert step == 32 and [r["episode_id"] for r in mine] == [r["episode_id"] for r in recs]
     for a, b in zip(mine, recs, strict=True):
         assert a["max_door_angle"] == b["max_door_angle"] and (a["ended"] == "success") == b["completed"]
-        assert a["goals_reached"] == b["goals_reached"] and a["pull_steps"] >= 0
+        assert a["goals_reached"] == b["goals_reached"] and 0 <= a["pull_steps"] <= b["length"]
     summary = pull.summarize(mine)
     assert summary["success"] == f"{sum(r['completed'] for r in recs)}/2"
     assert summary["grasped"] == sum(r["goals_reached"] >= 1 for r in recs)

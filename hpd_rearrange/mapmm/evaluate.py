@@ -7,7 +7,9 @@ sub-skill's rows (the policy then observes the sub-skill's task id, as in traini
 collisions, completed, length and return — the input of `metrics.episode_metrics` — and, to see
 where a policy fails, the number of goals reached and the IK failures per goal it was working on
 (`ik_failures_by_goal`, e.g. {"door_open": 17, "pick": 3}), and in episodes with a door the
-largest angle it was opened to (`max_door_angle`, rad; its goal is `door.open_angle`).
+largest angle it was opened to (`max_door_angle`, rad; its goal is `door.open_angle`), and whether
+it ended by the step limit (`truncated`). A diagnostic that needs more than the records passes
+`on_step`, called after every step with what the policy saw and did (see `play_episodes`).
 
 Checkpoints (SAC, `env_kind: mapmm`) act deterministically with tanh of the actor's mean under the
 main task's id (`--stochastic` samples instead; `--teachers`: under the id of the sub-skill the
@@ -32,6 +34,8 @@ from .env import MapMMVecEnv
 from .spec import GOAL_NAMES, MapEpisode
 
 Policy = Callable[[dict[str, torch.Tensor], MapMMVecEnv], torch.Tensor]
+# on_step(first episode index of the chunk, obs acted on, action, goal code per row, step info, live rows)
+StepHook = Callable[[int, dict[str, torch.Tensor], torch.Tensor, torch.Tensor, dict, torch.Tensor], None]
 # The MapMMConfig fields that are the policy's interface rather than the evaluation protocol.
 ACTION_FIELDS = ("action_mode", "joint_speed")
 
@@ -74,9 +78,14 @@ def stage_task_ids(env: MapMMVecEnv) -> torch.Tensor:
 
 
 def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy, num_envs: int | None = None,
-                  progress: bool = False, desc: str = "eval", traces: dict | None = None) -> list[dict]:
+                  progress: bool = False, desc: str = "eval", traces: dict | None = None,
+                  on_step: StepHook | None = None) -> list[dict]:
     """Every episode once; records in the episodes' order. `traces`: {episode index: draw.Trace}
-    to fill with those episodes' base path, gripper, failures and local maps (for pictures)."""
+    to fill with those episodes' base path, gripper, failures and local maps (for pictures).
+    `on_step(start, obs, action, goal, info, live)`: called after each step of a chunk of episodes
+    `start`, `start + 1`, ... with the observation the policy acted on, its action, the goal code
+    each row was working on, the step's info and the rows that were still live (rows that had
+    already ended stepped with a zero action; ignore them)."""
     traces = traces if traces is not None else {}
     if not episodes:
         raise ValueError("play_episodes: no episodes")
@@ -103,6 +112,7 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
         door_max = torch.zeros(len(chunk))
         while live.any():
             goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
+            seen_obs = obs
             action = policy(obs, env)
             if action.shape != (len(chunk), env.action_dim):
                 raise ValueError(f"policy returned an action of shape {tuple(action.shape)}, expected "
@@ -113,6 +123,8 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                     tr.grip.append(env.achieved_world()[r, :2].tolist())
             obs, _, term, trunc, info = env.step(torch.where(live.unsqueeze(1), action, torch.zeros_like(action)))
             done = (term | trunc) & live
+            if on_step is not None:
+                on_step(start, seen_obs, action, goal, info, live)
             door_max = torch.where(live, torch.maximum(door_max, info["door_angle"]), door_max)
             for r in (info["ik_failure"] & live).nonzero().flatten().tolist():
                 name = GOAL_NAMES[int(goal[r])]
@@ -132,6 +144,7 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
                                       "completed": bool(info["success"][r]),
                                       "length": int(info["episode_length"][r]),
                                       "return": round(float(info["episode_return"][r]), 4),
+                                      "truncated": bool(trunc[r]),
                                       "goals_reached": int(info["goal_index"][r]),
                                       "ik_failures_by_goal": by_goal[r]}
                 if chunk[r].door is not None:
