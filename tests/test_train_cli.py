@@ -1,5 +1,5 @@
 """`python -m hpd_rearrange.train` as a command: bad input is one `error:` line (exit 2), Ctrl-C /
-SIGTERM end with a final checkpoint that resumes exactly, stale temp files are removed, a
+SIGTERM end with a final checkpoint that resumes exactly, SIGUSR1 checkpoints without stopping, stale temp files are removed, a
 finished run says so, and the resume note says exactly what is restored."""
 
 from __future__ import annotations
@@ -212,6 +212,61 @@ def test_sac_stops_after_the_interrupted_env_step_and_resumes_exactly(tmp_path, 
           resume=str(cut))
     assert_same_run(load_checkpoint(tmp_path / "full" / "checkpoints" / "last.pt"),
                     load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt"))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_sigusr1_writes_a_checkpoint_and_the_run_goes_on_unchanged(tmp_path, monkeypatch, capsys, algo):
+    """SIGUSR1 (a scheduler about to pause the machine): a checkpoint at the next boundary, no stop;
+    the run ends as the unsignalled one does, and the mid-run checkpoint resumes to the same end."""
+    import shutil
+
+    from hpd_rearrange.train.sac_trainer import SACTrainer
+    from hpd_rearrange.train.trainer import PPOTrainer
+
+    cfg = (lambda d: tiny(d, f"total_steps={6 * STEPS_PER_UPDATE}")) if algo == "ppo" else \
+        (lambda d: load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={d}"]))
+    cls = PPOTrainer if algo == "ppo" else SACTrainer
+    at_step, boundary = (8 + 3, 2) if algo == "ppo" else (13, 13)  # inside the 2nd rollout / env step 13
+    train(cfg(tmp_path / "full"))
+    real_save, saved = cls.save, []
+
+    def save(self, path, *args, **kwargs):
+        real_save(self, path, *args, **kwargs)
+        saved.append(shutil.copy(path, tmp_path / f"saved_{len(saved)}.pt"))
+
+    before = signal.getsignal(signal.SIGUSR1)
+    with monkeypatch.context() as m:
+        m.setattr(cls, "save", save)
+        signal_at_env_step(m, at_step, signal.SIGUSR1)
+        summary = train(cfg(tmp_path / "signalled"))
+    assert summary["interrupted"] is None and signal.getsignal(signal.SIGUSR1) is before
+    unit = "update" if algo == "ppo" else "step"
+    assert f"SIGUSR1: wrote the checkpoint at {unit} {boundary if algo == 'ppo' else 13 * 4}; the run goes on" \
+        in capsys.readouterr().err
+    assert len(saved) == 2  # the asked-for one and the final one (checkpoint_every is 25)
+    mid = load_checkpoint(saved[0])
+    assert (mid["update"] if algo == "ppo" else mid["vstep"]) == boundary
+    full = load_checkpoint(tmp_path / "full" / "checkpoints" / "last.pt")
+    assert_same_run(full, load_checkpoint(tmp_path / "signalled" / "checkpoints" / "last.pt"))
+    train(load_config(TrainConfig, None, [f"log.run_dir={tmp_path / 'resumed'}"], base=mid["config"]),
+          resume=str(saved[0]))
+    assert_same_run(full, load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt"))
+
+
+def test_sigusr1_while_the_run_is_being_built_is_ignored(tmp_path, monkeypatch):
+    import hpd_rearrange.train as train_pkg
+
+    real = train_pkg.make_trainer
+
+    def make(cfg, resume=None):
+        os.kill(os.getpid(), signal.SIGUSR1)  # its default action would end the process
+        return real(cfg, resume)
+
+    before = signal.getsignal(signal.SIGUSR1)
+    monkeypatch.setattr(train_pkg, "make_trainer", make)
+    assert main([*TINY, f"log.run_dir={tmp_path / 'run'}", f"total_steps={STEPS_PER_UPDATE}"]) == 0
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")["update"] == 1
+    assert signal.getsignal(signal.SIGUSR1) is before
 
 
 # ---------------------------------------------------------------------------------------- run folder, resume

@@ -19,7 +19,8 @@ an exclusive lock on <root>/<run>/queue.lock (inherited by its training process,
 killed queue): a second queue over the same runs skips it, and the runs that need it as a prior,
 and says so, instead of training it twice into one folder. SIGINT / SIGTERM are passed to the
 running trainings, which write a final checkpoint; the queue then stops (exit 130 / 143), and the
-next `run` continues where it stopped.
+next `run` continues where it stopped. SIGUSR1 is passed on too: each training writes a checkpoint
+and goes on (before a machine may be paused or lost).
 """
 
 from __future__ import annotations
@@ -225,8 +226,14 @@ class Queue:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
 
+    def _forward_checkpoint(self, signum, frame) -> None:
+        for p in self._procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGUSR1)
+
     def run(self) -> int:
         old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, self._forward_checkpoint)
         try:
             return self._loop()
         finally:

@@ -25,7 +25,8 @@ def train(cfg: TrainConfig, resume: str | None = None) -> dict:
     """Run one training session (rank-local under torchrun); returns the summary dict.
 
     A SIGINT / SIGTERM stops it at an update boundary with a final checkpoint:
-    `summary["interrupted"]` is then the signal's name (else None). A resume of a run that is
+    `summary["interrupted"]` is then the signal's name (else None); a SIGUSR1 writes a checkpoint
+    there and the run goes on. A resume of a run that is
     already at `total_steps` writes nothing and returns `summary["already_complete"] = True`."""
     return make_trainer(cfg, resume).run()
 

@@ -10,7 +10,8 @@ Exit status: 0 done (also: a resume of a run already at total_steps, which says 
 nothing); 2 bad input — a config value, a checkpoint, an episode file — reported as one
 `error:` line, before anything is written; 130 / 143 stopped by SIGINT (Ctrl-C) / SIGTERM, after
 writing a final checkpoint (at an update boundary: a rollout in progress is dropped) and the
-summary; `--resume` that checkpoint to continue.
+summary; `--resume` that checkpoint to continue. SIGUSR1 writes a checkpoint at the next update
+boundary and the run goes on.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,6 +79,18 @@ def _error(e: BaseException) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # SIGUSR1 means "checkpoint now" once the training loop runs; before that (while the env and
+    # the networks are built) there is nothing new to save, and its default action would kill us.
+    if threading.current_thread() is not threading.main_thread():
+        return _main(argv)
+    previous = signal.signal(signal.SIGUSR1, signal.SIG_IGN)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = parse_args(argv)
     except (ConfigError, CheckpointError) as e:

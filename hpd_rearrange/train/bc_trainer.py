@@ -14,7 +14,8 @@ every log interval. The observation normaliser (`policy.normalize_obs`) is fitte
 training demos' observations.
 
 Checkpoints (`algo: bc`): the network, the optimiser, counters, RNG and the demo sampler's state,
-the history; `--resume` continues exactly. SIGINT / SIGTERM write a final checkpoint and stop.
+the history; `--resume` continues exactly. SIGINT / SIGTERM write a final checkpoint and stop;
+SIGUSR1 writes one and goes on.
 """
 
 from __future__ import annotations
@@ -153,6 +154,9 @@ class BCTrainer:
                         logs = len(self.history)
                         if last or (cfg.log.checkpoint_every and logs % cfg.log.checkpoint_every == 0):
                             self.save(ckpt)
+                    if stop.take_checkpoint_request() and stop.requested is None:
+                        self.save(ckpt)
+                        print(f"SIGUSR1: wrote the checkpoint at update {self.update}; the run goes on", file=sys.stderr)
                     if stop.requested is not None:
                         interrupted = stop.requested
                         self.save(ckpt)

@@ -11,7 +11,8 @@ recurrent-PPO path. `env_kind: mapmm` trains the map-based system (`hpd_rearrang
 Checkpoints hold the agent, the replay buffer (`sac.checkpoint_buffer`), the env state (toy
 envs), the RNGs and the log interval in progress, so a resume continues exactly. SIGINT /
 SIGTERM are acted on after the env step (and its gradient steps) in progress: the run saves a
-final checkpoint there and stops (`summary["interrupted"]` names the signal).
+final checkpoint there and stops (`summary["interrupted"]` names the signal); SIGUSR1 writes a
+checkpoint there and goes on.
 """
 
 from __future__ import annotations
@@ -269,6 +270,12 @@ class SACTrainer:
                             self.save(ckpt_dir / "last.pt")
                             self.logger.write_artifacts()
                             saved = True
+                    if stop.take_checkpoint_request() and stop.requested is None:
+                        if not saved:
+                            self.save(ckpt_dir / "last.pt")
+                            self.logger.write_artifacts()
+                            saved = True
+                        print(f"SIGUSR1: wrote the checkpoint at step {self.step}; the run goes on", file=sys.stderr)
                     if stop.requested is not None:
                         interrupted = stop.requested
                         if not saved:

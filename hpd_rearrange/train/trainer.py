@@ -11,7 +11,8 @@ SIGINT / SIGTERM stop the run at an update boundary with a final checkpoint and 
 (`summary["interrupted"]` names the signal). In one process a signal during the rollout drops
 the partial rollout and saves the state from before it; a signal during the update (or under
 torchrun, anywhere: the ranks agree at the next boundary) lets the update finish first. A second
-signal aborts without a final checkpoint.
+signal aborts without a final checkpoint. SIGUSR1 writes `last.pt` at the next update boundary
+(all ranks together under torchrun) and the run goes on.
 """
 
 from __future__ import annotations
@@ -178,6 +179,7 @@ class StopSignals:
         self.immediate = immediate
         self.abort_on_second = abort_on_second
         self.requested: str | None = None
+        self.checkpoint_requested = False
         self._inside = False
         self._previous: dict = {}
 
@@ -185,6 +187,7 @@ class StopSignals:
         if threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
                 self._previous[s] = signal.signal(s, self._handle)
+            self._previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, self._handle_checkpoint)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -201,6 +204,14 @@ class StopSignals:
         self.requested = signal.Signals(signum).name
         if self._inside:
             raise RolloutInterrupted
+
+    def _handle_checkpoint(self, signum, frame) -> None:
+        self.checkpoint_requested = True
+
+    def take_checkpoint_request(self) -> bool:
+        """Whether a SIGUSR1 came since the last call (and forget it)."""
+        asked, self.checkpoint_requested = self.checkpoint_requested, False
+        return asked
 
     @contextlib.contextmanager
     def interruptible(self):
@@ -343,6 +354,13 @@ class PPOTrainer:
             return stop.requested
         return next((r for r in dist_utils.all_gather_objects(stop.requested, self.info) if r), None)
 
+    def _checkpoint_requested(self, stop: StopSignals) -> bool:
+        """Whether any rank got SIGUSR1 since the last update (all ranks save together)."""
+        asked = stop.take_checkpoint_request()
+        if self.info.enabled:
+            asked = any(dist_utils.all_gather_objects(asked, self.info))
+        return asked
+
     def run(self) -> dict:
         cfg, info = self.cfg, self.info
         ckpt_dir = checkpoint_dir(cfg)
@@ -382,8 +400,9 @@ class PPOTrainer:
                     all_eps = [e for eps in dist_utils.all_gather_objects(episodes, info) for e in eps]
                     self.logger.log_update(self.step, self.update, all_eps, metrics, sps)
                     interrupted = self._stop_requested(stop)
+                    asked = self._checkpoint_requested(stop)
                     last = self.update == self.total_updates
-                    if (last or interrupted is not None
+                    if (last or interrupted is not None or asked
                             or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0)):
                         self.save(ckpt_dir / "last.pt")
                         if cfg.log.keep_all_checkpoints and info.is_main:
@@ -391,6 +410,8 @@ class PPOTrainer:
                         self.logger.write_artifacts()
                     if interrupted is not None:
                         break
+                    if asked and info.is_main:
+                        print(f"SIGUSR1: wrote the checkpoint at update {self.update}; the run goes on", file=sys.stderr)
         finally:
             self.logger.close()
             self.env.close()
