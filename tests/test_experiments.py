@@ -127,23 +127,31 @@ sys.exit(Queue(runs, Paths(Path(sys.argv[1]), Path(sys.argv[2])), {{}}, eval_num
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
     p = subprocess.Popen([sys.executable, str(script), str(root), str(results)], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    ckpt = root / "ssd_task1_s0" / "checkpoints" / "last.pt"
-    deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline:
-        time.sleep(0.5)
-    assert ckpt.exists(), p.stderr.read() if p.poll() is not None else "no checkpoint in 120 s"
-    spec = RunSpec("ssd_task1_s0", "mapmm_task1_ssd", TINY, 0, ("task1",))
-    assert lock_run(Paths(root, results), spec) is None  # the queue's training holds the run's lock
-    # SIGUSR1 to the queue reaches the training, which writes a checkpoint and goes on
-    p.send_signal(signal.SIGUSR1)
-    log = root / "ssd_task1_s0" / "train.log"
-    while "SIGUSR1: wrote the checkpoint" not in log.read_text() and time.time() < deadline + 60:
-        time.sleep(0.5)
-    assert "SIGUSR1: wrote the checkpoint" in log.read_text() and p.poll() is None
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 128 + signal.SIGTERM, err
-    assert "run the same command to continue" in err
+    try:
+        ckpt = root / "ssd_task1_s0" / "checkpoints" / "last.pt"
+        deadline = time.time() + 120
+        while not ckpt.exists() and time.time() < deadline:
+            time.sleep(0.5)
+        assert ckpt.exists(), p.stderr.read() if p.poll() is not None else "no checkpoint in 120 s"
+        spec = RunSpec("ssd_task1_s0", "mapmm_task1_ssd", TINY, 0, ("task1",))
+        assert lock_run(Paths(root, results), spec) is None  # the queue's training holds the run's lock
+        # SIGUSR1 to the queue reaches the training, which writes a checkpoint and goes on
+        p.send_signal(signal.SIGUSR1)
+        log = root / "ssd_task1_s0" / "train.log"
+        while "SIGUSR1: wrote the checkpoint" not in log.read_text() and time.time() < deadline + 60:
+            time.sleep(0.5)
+        assert "SIGUSR1: wrote the checkpoint" in log.read_text() and p.poll() is None
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 128 + signal.SIGTERM, err
+        assert "run the same command to continue" in err
+    finally:  # a failed assertion must not leave the queue and its training running
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                p.kill()
     fd = lock_run(Paths(root, results), spec)  # released once the queue and its training have stopped
     assert fd is not None
     os.close(fd)
