@@ -11,6 +11,7 @@ its peak RSS is its own and a first-frame shader compilation (~3.5 s) never land
 | ours-state | the same task in `state` mode (no cameras) |
 | learner-env, -ours, -sb3 | the `make train` setting (configs/default.yaml: state mode with the waypoint, 8 instances, one process): the vector env alone; our recurrent PPO loop, with the env's share of its wall time; sb3-contrib's RecurrentPPO on the same env (`bench_learner.py`) |
 | mapmm-<N>envs | the map-based system's batched kinematic vector env (`hpd_rearrange/mapmm`), Task 1 main rows, N = 64 and 256 envs in one process, one torch thread, random base commands, auto-resets included |
+| mapmm-sac-task2_ssd | the map-based system's N²M²+SSD training on Task 2 (`configs/mapmm_task2_ssd.yaml`, 64 envs, 8 SAC updates per vector step), one torch thread: the share of its time in each part of the loop — actor sample, env step, replay add, replay sample, SAC update (`bench_learner.run_mapmm_sac`) |
 | vec-<mode>-1w, -2w, -2w-balanced | the multi-task vector env (default task mix, 6 instances) with 1 worker process, with 2 (slots dealt round-robin), and with 2 whose slots are dealt by `balanced_slots` on the step times measured in the 1-worker warm-up; the three alternate in rounds in one process (`--only vec-state` / `vec-depth`) |
 
 `ours` and `floor` share one process and alternate in rounds, so that a change of machine load
@@ -50,7 +51,7 @@ from .io_utils import atomic_write_text
 DEFAULT_STEPS = 300
 VECTOR_STEP_FRACTION = 0.4  # vector rows: 0.4 · steps vector steps of 6 instances (the noisiest rows)
 ROUNDS = 5  # ours/floor alternate in this many rounds
-ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity", "learner", "mapmm")  # vec-<mode>, learner: three rows each
+ROWS = ("stock", "ours", "ours-state", "vec-state", "vec-depth", "fidelity", "learner", "mapmm", "mapmm-sac")  # vec-<mode>, learner: three rows each
 PHYSICS_SUBSTEPS = 5  # 100 Hz physics / 20 Hz control
 FIDELITY_TOLERANCE = 0.02  # metres
 GOALS = {"speedup_vs_stock": 7.0, "time_vs_floor": 1.5, "vec_2w_vs_1w": 1.7, "fidelity_fraction": 0.95,
@@ -461,6 +462,10 @@ def _child(row: str, steps: int, out_dir: Path) -> list[dict]:
             out.append({"row": f"mapmm-{r['num_envs']}envs", "steps": r["steps"], "seconds": r["seconds"],
                         "resets": r["resets"], "peak_rss_mb": _peak_rss_mb()})
         return out
+    if row == "mapmm-sac":
+        from .bench_learner import run_mapmm_sac
+
+        return [dict(run_mapmm_sac(max(2, steps // 30)), peak_rss_mb=_peak_rss_mb())]
     raise ValueError(f"unknown benchmark row {row!r}; rows are {ROWS}")
 
 
@@ -506,7 +511,7 @@ def _summarise(rows: list[dict]) -> dict:
                 goals[f"vec_{mode}_{two.replace('-', '_')}_vs_1w"] = by[f"vec-{mode}-{two}"]["steps_per_s"] / one["steps_per_s"]
     if "fidelity" in by:
         goals["fidelity_fraction"] = by["fidelity"]["agree_fraction"]
-    mapmm = [r["steps_per_s"] for r in rows if r["row"].startswith("mapmm-")]
+    mapmm = [r["steps_per_s"] for r in rows if r["row"].startswith("mapmm-") and r["row"].endswith("envs")]
     if mapmm:
         goals["mapmm_steps_per_s"] = max(mapmm)
     if "learner-ours" in by:
@@ -563,6 +568,13 @@ def format_table(rows: list[dict], goals: dict) -> str:
         lines.append(f"learner: our training loop spends {o['env_seconds']:.1f} of {o['seconds']:.1f} s in env.step "
                      f"(learner share {o['learner_share'] * 100:.1f}%); sb3-contrib RecurrentPPO: "
                      + (f"{sb3['steps_per_s']:.1f} steps/s" if "steps_per_s" in sb3 else sb3.get("skipped", "not run")))
+    for r in rows:
+        if "part_share" in r:
+            lines.append("")
+            lines.append(f"{r['row']}: share of a training iteration (one vector step, "
+                         f"{r['updates_per_vector_step']} updates): "
+                         + ", ".join(f"{k} {v * 100:.1f}% ({r['part_ms_per_vector_step'][k]:.0f} ms)"
+                                     for k, v in r["part_share"].items()))
     ours = next((r for r in rows if r["row"] == "ours"), None)
     if ours and "profile_ms_per_step" in ours:
         p = ours["profile_ms_per_step"]

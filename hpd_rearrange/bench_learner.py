@@ -192,3 +192,60 @@ def run_learner(updates: int) -> list[dict]:
     for run in (run_env_only, run_ours, run_sb3):
         rows.append({**run(updates), "peak_rss_mb": _peak_rss_mb()})
     return rows
+
+
+SAC_PARTS = ("actor_sample", "env_step", "buffer_add", "buffer_sample", "update")
+
+
+def run_mapmm_sac(iterations: int, config: str = "mapmm_task2_ssd", overrides: tuple[str, ...] = ()) -> dict:
+    """Where the time of a map-based SAC training goes: `iterations` vector steps of the config's
+    training loop (actor sample, env step, replay add, then `updates_per_step` × (replay sample,
+    SAC update)), each part timed on its own, after one untimed iteration; updates from the first
+    step on (`learning_starts=0`), one torch thread; `overrides` on top of the config (tests)."""
+    from .config import load_config
+    from .train.__main__ import resolve_config
+    from .train.config import TrainConfig
+    from .train.sac_trainer import SACTrainer
+
+    torch.set_num_threads(1)
+    run_dir = tempfile.mkdtemp(prefix="hpd_bench_sac_")
+    cfg = load_config(TrainConfig, resolve_config(config),
+                      ["log.progress=false", "log.tensorboard=false", "sac.learning_starts=0", f"log.run_dir={run_dir}",
+                       *overrides])
+    trainer = SACTrainer(cfg)
+    env, agent, buf, sac = trainer.env, trainer.agent, trainer.buffer, cfg.sac
+    seconds = dict.fromkeys(SAC_PARTS, 0.0)
+    obs = trainer.obs
+
+    def timed(part, fn):
+        t0 = time.perf_counter()
+        out = fn()
+        seconds[part] += time.perf_counter() - t0
+        return out
+
+    try:
+        for it in range(iterations + 1):
+            if it == 1:
+                seconds = dict.fromkeys(SAC_PARTS, 0.0)
+            with torch.no_grad():
+                action = timed("actor_sample", lambda: agent.actor.sample(obs)[0])
+            nobs, reward, term, _, info = timed("env_step", lambda: env.step(action))
+
+            def add():
+                nxt = trainer._vec(nobs)
+                rows = {"relevance": info["relevance"].float()} if agent.ssd is not None else {}
+                buf.add(obs=obs, action=action, reward=reward.float(), prior_reward=info["prior_reward"].float(),
+                        next_obs=nxt, terminal=term.float(), **rows)
+                return nxt
+
+            obs = timed("buffer_add", add)
+            for _ in range(int(sac.updates_per_step)):
+                batch = timed("buffer_sample", lambda: buf.sample(sac.batch_size))
+                timed("update", lambda: agent.update(batch))  # noqa: B023 (called at once)
+    finally:
+        env.close()
+    total = sum(seconds.values())
+    return {"row": f"mapmm-sac-{config.removeprefix('mapmm_')}", "steps": iterations * env.num_envs, "seconds": total,
+            "updates_per_vector_step": int(sac.updates_per_step),
+            "part_share": {k: v / total for k, v in seconds.items()},
+            "part_ms_per_vector_step": {k: 1000.0 * v / iterations for k, v in seconds.items()}}

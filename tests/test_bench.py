@@ -70,6 +70,26 @@ def test_summary_and_table_cover_every_goal():
     assert "| vec-state-2w | 100 | 0 | 190.0 |" in table
     assert "vec-state: slot ms per step in the 1-worker warm-up (main 1.50, place 4.00); worker slots 2w [[0], [1]]" in table
     assert "Depth fidelity (4 frames" in table and "| time_vs_floor | 2.000 | ≤ 1.5 | NO |" in table
+    # the map system: the env rows make its goal; the SAC-loop row only reports where the time goes
+    sac = _row("mapmm-sac-task2_ssd", 9.0, updates_per_vector_step=8,
+               part_share={"env_step": 0.1, "update": 0.9}, part_ms_per_vector_step={"env_step": 700.0, "update": 6300.0})
+    more = [_row("mapmm-64envs", 1200.0), sac]
+    goals = _summarise(more)
+    assert set(goals) == {"mapmm_steps_per_s"} and goals["mapmm_steps_per_s"]["value"] == pytest.approx(1200.0)
+    assert ("mapmm-sac-task2_ssd: share of a training iteration (one vector step, 8 updates): env_step 10.0% (700 ms), "
+            "update 90.0% (6300 ms)") in format_table(more, goals)
+
+
+def test_the_sac_loop_row_times_every_part_of_the_training_iteration():
+    from hpd_rearrange.bench_learner import SAC_PARTS, run_mapmm_sac
+
+    small = ("mapmm.tasks={main: 2, open: 1}", "ssd.subskills=[open]", "sac.hidden=[16]", "sac.map_channels=[2, 2, 2]",
+             "sac.map_features=8", "sac.batch_size=16", "sac.buffer_size=100")
+    r = run_mapmm_sac(2, overrides=small)
+    assert r["row"] == "mapmm-sac-task2_ssd" and r["steps"] == 2 * 3 and r["updates_per_vector_step"] == 8
+    assert set(r["part_share"]) == set(SAC_PARTS) and sum(r["part_share"].values()) == pytest.approx(1.0)
+    assert all(v > 0 for v in r["part_ms_per_vector_step"].values())
+    assert 2 * sum(r["part_ms_per_vector_step"].values()) == pytest.approx(1000.0 * r["seconds"])
 
 
 # ----------------------------------------------------------------------------------------------
