@@ -216,32 +216,34 @@ def run_mapmm_sac(iterations: int, config: str = "mapmm_task2_ssd", overrides: t
     env, agent, buf, sac = trainer.env, trainer.agent, trainer.buffer, cfg.sac
     seconds = dict.fromkeys(SAC_PARTS, 0.0)
     obs = trainer.obs
-
-    def timed(part, fn):
-        t0 = time.perf_counter()
-        out = fn()
-        seconds[part] += time.perf_counter() - t0
-        return out
+    clock = time.perf_counter
 
     try:
         for it in range(iterations + 1):
             if it == 1:
                 seconds = dict.fromkeys(SAC_PARTS, 0.0)
+            t0 = clock()
             with torch.no_grad():
-                action = timed("actor_sample", lambda: agent.actor.sample(obs)[0])
-            nobs, reward, term, _, info = timed("env_step", lambda: env.step(action))
-
-            def add():
-                nxt = trainer._vec(nobs)
-                rows = {"relevance": info["relevance"].float()} if agent.ssd is not None else {}
-                buf.add(obs=obs, action=action, reward=reward.float(), prior_reward=info["prior_reward"].float(),
-                        next_obs=nxt, terminal=term.float(), **rows)
-                return nxt
-
-            obs = timed("buffer_add", add)
+                action = agent.actor.sample(obs)[0]
+            t1 = clock()
+            nobs, reward, term, _, info = env.step(action)
+            t2 = clock()
+            nxt = trainer._vec(nobs)
+            rows = {"relevance": info["relevance"].float()} if agent.ssd is not None else {}
+            buf.add(obs=obs, action=action, reward=reward.float(), prior_reward=info["prior_reward"].float(),
+                    next_obs=nxt, terminal=term.float(), **rows)
+            obs = nxt
+            t3 = clock()
+            seconds["actor_sample"] += t1 - t0
+            seconds["env_step"] += t2 - t1
+            seconds["buffer_add"] += t3 - t2
             for _ in range(int(sac.updates_per_step)):
-                batch = timed("buffer_sample", lambda: buf.sample(sac.batch_size))
-                timed("update", lambda: agent.update(batch))  # noqa: B023 (called at once)
+                t0 = clock()
+                batch = buf.sample(sac.batch_size)
+                t1 = clock()
+                agent.update(batch)
+                seconds["buffer_sample"] += t1 - t0
+                seconds["update"] += clock() - t1
     finally:
         env.close()
     total = sum(seconds.values())
