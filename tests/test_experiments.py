@@ -310,7 +310,10 @@ def test_progress_writes_the_curves_of_training_runs_only(tmp_path, capsys):
     args = ["progress", "tab1", "--seeds", "1", "--root", str(root), "--results", str(results), "--out", str(out)]
     assert main(args) == 0
     line = capsys.readouterr().out
-    assert "ssd_task1_s0: step 1280, success main 0.20, 150 steps/s" in line and "n2m2" not in line
+    assert "ssd_task1_s0: step 1280, success main 0.20, 150 steps/s →" in line and "n2m2" not in line
+    (run_dir / "summary.json").write_text(json.dumps({"steps": 1280, "total_steps": 1280 + 540 * 150}))
+    assert main(args) == 0
+    assert "150 steps/s (~0.1 h to 82280 at that speed) →" in capsys.readouterr().out
     curve = json.loads((out / "ssd_task1_s0_curve_in_progress.json").read_text())
     assert curve["step"] == [640, 1280] and curve["success"]["main"] == [0.1, 0.2]
     assert curve["episode_stats"]["ik_failures"] == [[640, 3.0], [1280, 3.0]]

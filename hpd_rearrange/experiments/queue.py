@@ -115,7 +115,8 @@ def compact_history(hist: list[dict]) -> dict:
 def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
     """For each run that has begun training but is not evaluated yet, write its compact curve so far
     to <out>/<run>_curve_in_progress.json (small, for git; the finished curve goes to the results);
-    remove that file for runs that are evaluated. Returns one status line per run that has begun."""
+    remove that file for runs that are evaluated. Returns one status line per run that has begun
+    (with the hours left to its budget at its last logged speed, once a session of it has ended)."""
     lines = []
     for run in runs:
         in_progress = out / f"{run.name}_curve_in_progress.json"
@@ -136,8 +137,13 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
         last = rows[-1]
         rates = " ".join(f"{t} {v[-1]:.2f}" for t, v in curve["success"].items() if v and v[-1] is not None)
         speed = last.get("steps_per_s")
+        left = ""
+        summary = paths.run_dir(run) / "summary.json"  # the budget, as the run's last session wrote it
+        total = json.loads(summary.read_text()).get("total_steps") if summary.is_file() else None
+        if speed and total and total > curve["step"][-1]:
+            left = f" (~{(total - curve['step'][-1]) / speed / 3600:.1f} h to {total} at that speed)"
         lines.append(f"{run.name}: step {curve['step'][-1]}, success {rates or '–'}"
-                     + (f", {speed:.0f} steps/s" if speed else "") + f" → {in_progress}")
+                     + (f", {speed:.0f} steps/s{left}" if speed else "") + f" → {in_progress}")
     return lines
 
 
