@@ -348,18 +348,14 @@ class PPOTrainer:
                 "run_dir": cfg.log.run_dir, "rank": info.rank, "world_size": info.world_size,
                 "weight_digests": digests, "interrupted": interrupted, **extra}
 
-    def _stop_requested(self, stop: StopSignals) -> str | None:
-        """The signal that asks this run to stop, agreed over all ranks."""
+    def _signals(self, stop: StopSignals) -> tuple[str | None, bool]:
+        """(the signal that asks this run to stop, whether a SIGUSR1 asks for a checkpoint), agreed
+        over all ranks in one gather: any rank's request is every rank's."""
+        mine = (stop.requested, stop.take_checkpoint_request())
         if not self.info.enabled:
-            return stop.requested
-        return next((r for r in dist_utils.all_gather_objects(stop.requested, self.info) if r), None)
-
-    def _checkpoint_requested(self, stop: StopSignals) -> bool:
-        """Whether any rank got SIGUSR1 since the last update (all ranks save together)."""
-        asked = stop.take_checkpoint_request()
-        if self.info.enabled:
-            asked = any(dist_utils.all_gather_objects(asked, self.info))
-        return asked
+            return mine
+        both = dist_utils.all_gather_objects(mine, self.info)
+        return next((r for r, _ in both if r), None), any(a for _, a in both)
 
     def run(self) -> dict:
         cfg, info = self.cfg, self.info
@@ -399,8 +395,7 @@ class PPOTrainer:
                     sps = self.steps_per_update / max(1e-9, time.perf_counter() - t0)
                     all_eps = [e for eps in dist_utils.all_gather_objects(episodes, info) for e in eps]
                     self.logger.log_update(self.step, self.update, all_eps, metrics, sps)
-                    interrupted = self._stop_requested(stop)
-                    asked = self._checkpoint_requested(stop)
+                    interrupted, asked = self._signals(stop)
                     last = self.update == self.total_updates
                     if (last or interrupted is not None or asked
                             or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0)):
