@@ -215,7 +215,6 @@ def run_mapmm_sac(iterations: int, config: str = "mapmm_task2_ssd", overrides: t
     trainer = SACTrainer(cfg)
     env, agent, buf, sac = trainer.env, trainer.agent, trainer.buffer, cfg.sac
     seconds = dict.fromkeys(SAC_PARTS, 0.0)
-    obs = trainer.obs
     clock = time.perf_counter
 
     try:
@@ -223,16 +222,11 @@ def run_mapmm_sac(iterations: int, config: str = "mapmm_task2_ssd", overrides: t
             if it == 1:
                 seconds = dict.fromkeys(SAC_PARTS, 0.0)
             t0 = clock()
-            with torch.no_grad():
-                action = agent.actor.sample(obs)[0]
+            action = trainer.act()
             t1 = clock()
-            nobs, reward, term, _, info = env.step(action)
+            stepped = env.step(action)
             t2 = clock()
-            nxt = trainer._vec(nobs)
-            rows = {"relevance": info["relevance"].float()} if agent.ssd is not None else {}
-            buf.add(obs=obs, action=action, reward=reward.float(), prior_reward=info["prior_reward"].float(),
-                    next_obs=nxt, terminal=term.float(), **rows)
-            obs = nxt
+            trainer.store_step(action, *stepped)  # the trainer's own storing: flatten, final obs, replay add
             t3 = clock()
             seconds["actor_sample"] += t1 - t0
             seconds["env_step"] += t2 - t1

@@ -200,6 +200,42 @@ class SACTrainer:
                 "success": self.logger.recent_success(), "checkpoint": str(checkpoint_dir(cfg) / "last.pt"),
                 "run_dir": cfg.log.run_dir, "rank": 0, "interrupted": interrupted, **extra}
 
+    def act(self) -> torch.Tensor:
+        """The actions for the current observations: uniform random until `sac.learning_starts`
+        env steps, then sampled from the actor."""
+        if self.step < self.cfg.sac.learning_starts:
+            return torch.rand(self.env.num_envs, self.action_dim, generator=self.random_actions).to(self.device) * 2 - 1
+        with torch.no_grad():
+            return self.agent.actor.sample(self.obs)[0]
+
+    def store_step(self, action: torch.Tensor, next_obs: dict, reward: torch.Tensor, terminated: torch.Tensor,
+                   truncated: torch.Tensor, info: dict) -> None:
+        """Store one vector env step in the replay buffer and move on to its observations. Rows whose
+        episode ended store the episode's final observation as their next one (the env has already
+        reset them) and add their episode to the log interval in progress."""
+        reward = reward.to(self.device, torch.float32)
+        check_finite({"reward": reward}, "env output")
+        done = (terminated | truncated).to(self.device)
+        nxt = self._vec(next_obs)
+        real_next = nxt
+        if bool(done.any()):
+            final = self._vec(info["final_obs"])
+            real_next = torch.where(done.unsqueeze(1), final, nxt)
+            ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
+                                 info["episode_success"].cpu())
+            extra = {k: info[k].cpu().float() for k in self.episode_stats}
+            for i in torch.nonzero(done).flatten().tolist():
+                stats = {k: float(v[i]) for k, v in extra.items()} or None
+                self.episodes.append(TrainingEpisode(int(self.env.task_index[i]), float(ret[i]), int(length[i]),
+                                                     bool(succ[i]), stats))
+        rows = {}
+        if self.agent.ssd is not None:
+            rows["relevance"] = info["relevance"].to(self.device, torch.float32)
+        self.buffer.add(obs=self.obs, action=action, reward=reward,
+                        prior_reward=info["prior_reward"].to(self.device, torch.float32),
+                        next_obs=real_next, terminal=terminated.to(self.device).float(), **rows)
+        self.obs = nxt
+
     def run(self) -> dict:
         cfg, sac, env = self.cfg, self.cfg.sac, self.env
         n = env.num_envs
@@ -217,34 +253,8 @@ class SACTrainer:
         try:
             with stop:
                 while self.vstep < self.total_vsteps:
-                    if self.step < sac.learning_starts:
-                        action = torch.rand(n, self.action_dim, generator=self.random_actions).to(self.device) * 2 - 1
-                    else:
-                        with torch.no_grad():
-                            action, _, _ = self.agent.actor.sample(self.obs)
-                    next_obs, reward, terminated, truncated, info = env.step(action)
-                    reward = reward.to(self.device, torch.float32)
-                    check_finite({"reward": reward}, "env output")
-                    done = (terminated | truncated).to(self.device)
-                    nxt = self._vec(next_obs)
-                    real_next = nxt
-                    if bool(done.any()):
-                        final = self._vec(info["final_obs"])
-                        real_next = torch.where(done.unsqueeze(1), final, nxt)
-                        ret, length, succ = (info["episode_return"].cpu(), info["episode_length"].cpu(),
-                                             info["episode_success"].cpu())
-                        extra = {k: info[k].cpu().float() for k in self.episode_stats}
-                        for i in torch.nonzero(done).flatten().tolist():
-                            stats = {k: float(v[i]) for k, v in extra.items()} or None
-                            self.episodes.append(TrainingEpisode(int(env.task_index[i]), float(ret[i]), int(length[i]),
-                                                               bool(succ[i]), stats))
-                    rows = {}
-                    if self.agent.ssd is not None:
-                        rows["relevance"] = info["relevance"].to(self.device, torch.float32)
-                    self.buffer.add(obs=self.obs, action=action, reward=reward,
-                                    prior_reward=info["prior_reward"].to(self.device, torch.float32),
-                                    next_obs=real_next, terminal=terminated.to(self.device).float(), **rows)
-                    self.obs = nxt
+                    action = self.act()
+                    self.store_step(action, *env.step(action))
                     self.vstep += 1
                     self.step += n
                     session_steps += n
