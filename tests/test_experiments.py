@@ -190,14 +190,16 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
     md = markdown(t)
     assert "| N²M² + SSD (2 seeds) | 0.00 ± 0.00 | 0.00 ± 0.00 | 83 ± 3 | 83 ± 3 | – |" in md
     lines = claims(t)
-    assert any("on Task 1: **yes** — TCR 83 vs 52, PSR 83 vs 52; TCR gap 31 > the larger seed std 3 (seeds: 2, 2)"
+    assert any("on Task 1: **yes** — TCR 83 vs 52, PSR 83 vs 52; TCR gap 31 > the larger seed std 3; TCR/PSR by "
+               "seed: seed 0 80/80 vs 50/50, seed 1 86/86 vs 54/54 (ahead on both in 2 of 2) (seeds: 2, 2)"
                in x for x in lines), lines
     assert any("on Task 2: not measured yet" in x for x in lines)
     _fake_result(results, tab1_run("ssd", "task1", 2).name, "task1", 0, 0)
     _fake_result(results, tab1_run("n2m2", "task1", 2).name, "task1", 90, 0)
     t = build(results, [0, 1, 2])
     assert "| N²M² + SSD |" in markdown(t)  # 3 seeds: no count in the label
-    assert any("on Task 1: **no**" in x and "TCR gap 9 ≤ the larger seed std 39 (seeds: 3, 3)" in x for x in claims(t))
+    assert any("on Task 1: **no**" in x and "TCR gap 9 ≤ the larger seed std 39; TCR/PSR by seed:" in x
+               and "seed 2 0/0 vs 90/90 (ahead on both in 2 of 3) (seeds: 3, 3)" in x for x in claims(t)), claims(t)
     one = build(results, [0])  # one seed each: no spread to compare with, the seed counts say so
     assert any("on Task 1: **yes** — TCR 80 vs 50, PSR 80 vs 50 (seeds: 1, 1)" in x for x in claims(one)), claims(one)
     write_report(results, tmp_path / "out", [0, 1, 2], notes="tuned nothing")

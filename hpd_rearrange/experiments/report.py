@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 from ..io_utils import atomic_write_text, flatten_dict, save_figure
@@ -90,7 +91,9 @@ def cell(results: Path, run_names: list[str], task: str) -> dict | None:
                              f"one table cell pools runs trained with different configs: {shown}; retrain or "
                              f"move the stale one out of {results}")
     summary = summarize_runs([r["episodes"] for r in per_run])
-    return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found),
+    by_run = {n: {m: v["mean"] for m, v in summarize_runs([r["episodes"]]).items() if m in METRICS}
+              for (n, _), r in zip(found, per_run, strict=True)}
+    return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found), "by_run": by_run,
             "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
             "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}
 
@@ -158,6 +161,25 @@ def _spread(a: dict, b: dict, m: str) -> str:
     return f"; {m} gap {gap:.0f} {'>' if gap > std else '≤'} the larger seed std {std:.0f}"
 
 
+def _seed_of(run: str) -> int | None:
+    m = re.search(r"_s(\d+)$", run)
+    return None if m is None else int(m.group(1))
+
+
+def _by_seed(a: dict, b: dict) -> str:
+    """The two cells' TCR / PSR seed by seed, where both have the seed (a mean over two or three
+    seeds can hide a seed on which the order is reversed); empty under two shared seeds."""
+    sa = {_seed_of(r): v for r, v in a.get("by_run", {}).items()}
+    sb = {_seed_of(r): v for r, v in b.get("by_run", {}).items()}
+    shared = sorted(k for k in sa.keys() & sb.keys() if k is not None)
+    if len(shared) < 2:
+        return ""
+    pairs = ", ".join(f"seed {k} {sa[k]['TCR']:.0f}/{sa[k]['PSR']:.0f} vs {sb[k]['TCR']:.0f}/{sb[k]['PSR']:.0f}"
+                      for k in shared)
+    ahead = sum(sa[k]["TCR"] > sb[k]["TCR"] and sa[k]["PSR"] > sb[k]["PSR"] for k in shared)
+    return f"; TCR/PSR by seed: {pairs} (ahead on both in {ahead} of {len(shared)})"
+
+
 def claims(t: dict) -> list[str]:
     """The paper's claims, answered by our numbers where they exist, with the seeds behind each."""
     lines = []
@@ -173,7 +195,7 @@ def claims(t: dict) -> list[str]:
         if ssd and base:
             ok = _mean(ssd, "TCR") > _mean(base, "TCR") and _mean(ssd, "PSR") > _mean(base, "PSR")
             detail = (f"TCR {_mean(ssd, 'TCR'):.0f} vs {_mean(base, 'TCR'):.0f}, PSR {_mean(ssd, 'PSR'):.0f} vs "
-                      f"{_mean(base, 'PSR'):.0f}{_spread(ssd, base, 'TCR')}{_seeds(ssd, base)}")
+                      f"{_mean(base, 'PSR'):.0f}{_spread(ssd, base, 'TCR')}{_by_seed(ssd, base)}{_seeds(ssd, base)}")
         answer(ok, f"SSD beats the N²M²-style baseline on TCR and PSR on {task_label(task)}", detail)
     e2e = [t["tab1"]["End-to-End MM"][k] for k in TASKS]
     ok = None if not all(e2e) else all(_mean(c, "TCR") < 5 for c in e2e)
