@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from pathlib import Path
 
 from ..io_utils import atomic_write_text, flatten_dict, save_figure
-from ..mapmm.metrics import METRICS, summarize_runs
-from .plan import FINETUNE, OTHER, SUBSKILL_LABELS, TAB1_METHODS, TASKS, tab1_run, tab2_run, tab4_run
+from ..mapmm.metrics import METRICS, episode_metrics, summarize_runs
+from .plan import FINETUNE, OTHER, SUBSKILL_LABELS, TAB1_METHODS, TASKS, RunSpec, tab1_run, tab2_run, tab4_run
 
 # The paper's numbers (Tables I, II, IV): (AIKF, ABC, TCR, PSR) means per task; None: not reported.
 PAPER_TAB1 = {
@@ -76,10 +75,11 @@ def config_differences(a: dict, b: dict) -> list[tuple[str, object, object]]:
             if fa[k] != fb[k] and k not in PER_SEED_FIELDS and not k.startswith("log.")]
 
 
-def cell(results: Path, run_names: list[str], task: str) -> dict | None:
-    """Pool the runs (one per seed) that have an evaluation on `task`; they must have been trained
+def cell(results: Path, specs: list[RunSpec], task: str) -> dict | None:
+    """Pool the runs (one per seed, as planned) that have an evaluation on `task`; they must have been trained
     with the same config but for the seed (a stale result of an older setting is an error)."""
-    found = [(n, d) for n in run_names if (d := _load(results, n, task)) is not None]
+    found = [(r.name, d) for r in specs if (d := _load(results, r.name, task)) is not None]
+    seed_of = {r.name: r.seed for r in specs}
     if not found:
         return None
     per_run = [d["runs"][0] for _, d in found]
@@ -91,9 +91,8 @@ def cell(results: Path, run_names: list[str], task: str) -> dict | None:
                              f"one table cell pools runs trained with different configs: {shown}; retrain or "
                              f"move the stale one out of {results}")
     summary = summarize_runs([r["episodes"] for r in per_run])
-    by_run = {n: {m: v["mean"] for m, v in summarize_runs([r["episodes"]]).items() if m in METRICS}
-              for (n, _), r in zip(found, per_run, strict=True)}
-    return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found), "by_run": by_run,
+    by_seed = {seed_of[n]: episode_metrics(r["episodes"]) for (n, _), r in zip(found, per_run, strict=True)}
+    return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found), "by_seed": by_seed,
             "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
             "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}
 
@@ -127,19 +126,19 @@ def build(results: Path, seeds: list[int]) -> dict:
     """{table: {row label: {task: cell or None}}} for the three tables."""
     out: dict = {"tab1": {}, "tab2": {}, "tab4": {}}
     for m, label in TAB1_METHODS.items():
-        out["tab1"][label] = {t: cell(results, [tab1_run(m, t, s).name for s in seeds], t) for t in TASKS}
-    out["tab2"]["N²M² + SSD (Task-specific)"] = {t: cell(results, [tab1_run("ssd", t, s).name for s in seeds], t)
+        out["tab1"][label] = {t: cell(results, [tab1_run(m, t, s) for s in seeds], t) for t in TASKS}
+    out["tab2"]["N²M² + SSD (Task-specific)"] = {t: cell(results, [tab1_run("ssd", t, s) for s in seeds], t)
                                                  for t in TASKS}
     for m, mlabel in FINETUNE.items():
         for src in TASKS:
             label = f"N²M² + SSD ({task_label(src)}) + {mlabel} ({task_label(OTHER[src])})"
-            out["tab2"][label] = {t: cell(results, [tab2_run(m, src, s).name for s in seeds], t) for t in TASKS}
+            out["tab2"][label] = {t: cell(results, [tab2_run(m, src, s) for s in seeds], t) for t in TASKS}
     from ..contract import MAPMM_SUBSKILLS
 
     for d in MAPMM_SUBSKILLS:
-        out["tab4"][f"w/o {SUBSKILL_LABELS[d]}"] = {"task2": cell(results, [tab4_run(d, s).name for s in seeds],
+        out["tab4"][f"w/o {SUBSKILL_LABELS[d]}"] = {"task2": cell(results, [tab4_run(d, s) for s in seeds],
                                                                   "task2")}
-    out["tab4"]["all sub-skills"] = {"task2": cell(results, [tab1_run("ssd", "task2", s).name for s in seeds], "task2")}
+    out["tab4"]["all sub-skills"] = {"task2": cell(results, [tab1_run("ssd", "task2", s) for s in seeds], "task2")}
     return out
 
 
@@ -161,17 +160,11 @@ def _spread(a: dict, b: dict, m: str) -> str:
     return f"; {m} gap {gap:.0f} {'>' if gap > std else '≤'} the larger seed std {std:.0f}"
 
 
-def _seed_of(run: str) -> int | None:
-    m = re.search(r"_s(\d+)$", run)
-    return None if m is None else int(m.group(1))
-
-
 def _by_seed(a: dict, b: dict) -> str:
     """The two cells' TCR / PSR seed by seed, where both have the seed (a mean over two or three
     seeds can hide a seed on which the order is reversed); empty under two shared seeds."""
-    sa = {_seed_of(r): v for r, v in a.get("by_run", {}).items()}
-    sb = {_seed_of(r): v for r, v in b.get("by_run", {}).items()}
-    shared = sorted(k for k in sa.keys() & sb.keys() if k is not None)
+    sa, sb = a["by_seed"], b["by_seed"]
+    shared = sorted(sa.keys() & sb.keys())
     if len(shared) < 2:
         return ""
     pairs = ", ".join(f"seed {k} {sa[k]['TCR']:.0f}/{sa[k]['PSR']:.0f} vs {sb[k]['TCR']:.0f}/{sb[k]['PSR']:.0f}"
