@@ -38,6 +38,22 @@ def test_plan_shares_seeds_and_orders_priors_first():
         plan("tab3", [0])
 
 
+def test_the_all_plan_gives_every_cell_its_first_seed_before_any_second():
+    seeds = [0, 1, 2]
+    every = plan("all", seeds)
+    names = [r.name for r in every]
+    tables = {r.name: r for t in ("tab1", "tab2", "tab4") for r in plan(t, seeds)}
+    assert sorted(names) == sorted(tables) and len(names) == len(set(names))  # each run once
+    assert all(r == tables[r.name] for r in every)  # the same specs as the tables' own plans
+    assert [r.seed for r in every] == sorted(r.seed for r in every)  # seed-major
+    for r in every:
+        if r.prior:
+            assert names.index(r.prior) < names.index(r.name)
+    first = [r.name for r in every if r.seed == 0]
+    assert first[:4] == ["ssd_task1_s0", "n2m2_task1_s0", "ssd_task2_s0", "n2m2_task2_s0"]
+    assert first[-2:] == ["e2e_task1_s0", "e2e_task2_s0"]  # End-to-End last within its seed
+
+
 def _tiny_runs(steps: int) -> list[RunSpec]:
     over = (*TINY, f"total_steps={steps}")
     a = RunSpec("ssd_task1_s0", "mapmm_task1_ssd", over, 0, ("task1",))

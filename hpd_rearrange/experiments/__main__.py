@@ -1,20 +1,21 @@
 """python -m hpd_rearrange.experiments {run,report,list}
 
-  run {tab1,tab2,tab4,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
+  run {tab1,tab2,tab4,all,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
       Train and evaluate every run of the table (plan.py) that is not done yet: finished runs
       are never redone, stopped ones continue from their last checkpoint (--resume is the
       default behaviour and may be given for clarity). SIGINT / SIGTERM stop the trainings at a
       checkpoint; the same command continues. tab1, tab2 and tab4 are the map-based system's
-      tables (results in eval/mapmm/results); ssd_state is issue 12's controls on the benchmark
+      tables (results in eval/mapmm/results); all is the three as one queue, seed by seed (every
+      cell gets its first seed before any cell its second; plan.py); ssd_state is issue 12's controls on the benchmark
       (state mode, reduced scale; results in eval/experiments/ssd_state/results).
   report [mapmm|ssd_state] [--seeds 3] [--out DIR]
       mapmm (the default): TABLES.md, tables.json and curves.png from the stored results, into
       eval/mapmm; eval/mapmm/table_notes.md, if present, becomes the Notes section.
       ssd_state: TABLE.md, table.json and curves.png into eval/experiments/ssd_state (its
       notes.md, if present, becomes the Notes section).
-  list {tab1,tab2,tab4,ssd_state} [--seeds 3]
+  list {tab1,tab2,tab4,all,ssd_state} [--seeds 3]
       The table's runs and their state (trained / evaluated / checkpoint step).
-  progress {tab1,tab2,tab4,ssd_state} [--seeds 3] [--out eval/mapmm/progress]
+  progress {tab1,tab2,tab4,all,ssd_state} [--seeds 3] [--out eval/mapmm/progress]
       For the runs still training: the training curve so far into <out>/<run>_curve_in_progress.json
       (small enough for git) and one status line each; evaluated runs lose that file (their curve
       is in the results).

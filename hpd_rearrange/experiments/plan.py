@@ -14,6 +14,11 @@ evaluation tasks it is scored on. Seeds set both the learner (`seed`) and the en
   envs stay 64) and it is dropped from the distillation — scored on Task 2; "all sub-skills" is
   tab1's Task 2 SSD run.
 
+- **all**: the three tables' runs as one queue, seed by seed — for each seed Table I's SSD and
+  N²M² runs, then Table II's fine-tunes, then Table IV's ablations, then Table I's End-to-End runs
+  (the least informative: it fails on Task 1) — so that with too little machine time for three
+  seeds, every cell has its first seed before any cell gets a second. Each run once.
+
 And one table on the benchmark itself (issue 12's controls, state mode, reduced scale):
 
 - **ssd_state**: SSD (λ = 0.05), the same multi-task loop with λ = 0, and end-to-end PPO on the
@@ -28,7 +33,7 @@ from dataclasses import dataclass
 from ..contract import MAPMM_SUBSKILLS
 
 MAP_TABLES = ("tab1", "tab2", "tab4")
-TABLES = (*MAP_TABLES, "ssd_state")
+TABLES = (*MAP_TABLES, "all", "ssd_state")
 TASKS = ("task1", "task2")
 OTHER = {"task1": "task2", "task2": "task1"}
 FINETUNE = {"rl": "RL", "rl_kl": "RL&KL", "spd": "SPD"}
@@ -95,7 +100,16 @@ def plan(table: str, seeds: list[int]) -> list[RunSpec]:
         raise ValueError(f"unknown table {table!r} (known: {', '.join(TABLES)})")
     runs: list[RunSpec] = []
     for s in seeds:
-        if table == "tab1":
+        if table == "all":
+            seed_runs = [tab1_run(m, t, s) for t in TASKS for m in ("ssd", "n2m2")]
+            seed_runs += [r for tab in ("tab2", "tab4") for r in plan(tab, [s])]
+            seed_runs += [tab1_run("e2e", t, s) for t in TASKS]
+            names = {r.name for r in runs}
+            for r in seed_runs:  # tab2 and tab4 list tab1's SSD runs again, as their priors
+                if r.name not in names:
+                    runs.append(r)
+                    names.add(r.name)
+        elif table == "tab1":
             runs += [tab1_run(m, t, s) for t in TASKS for m in ("ssd", "n2m2", "e2e")]
         elif table == "ssd_state":
             runs += [state_run(m, s) for m in STATE_METHODS]
