@@ -214,3 +214,34 @@ def test_end_to_end_mode_moves_the_arm_by_the_action_and_counts_tracking_misses(
         env.step(bad)
     with pytest.raises(ValueError, match="action_mode"):
         MapMMConfig(action_mode="torque")
+
+
+def test_open_episodes_can_start_holding_the_handle():
+    from hpd_rearrange.mapmm.geometry import world_to_base
+
+    cfg = MapMMConfig(main_task="task2", tasks={"open": 4, "pick": 1}, open_from_grasp=1.0, seed=3)
+    env = MapMMVecEnv(cfg)
+    env.reset(seed=0)
+    rows = torch.tensor([r for r, t in enumerate(env._row_task) if t == "open"])
+    assert len(rows) == 4 and env._row_task[0] == "pick"
+    assert env.goal_index[rows].tolist() == [1] * 4 and env.goal_index[0] == 0  # the pick row starts as usual
+    grasp_b = world_to_base(env.base, env.goal_poses[torch.arange(5), 0])[rows]
+    assert (env._achieved[rows, :3] - grasp_b[:, :3]).norm(dim=-1).max() < 0.005  # on the handle
+    assert grasp_b[:, :2].norm(dim=-1).min() >= 0.6 - 1e-4 and grasp_b[:, :2].norm(dim=-1).max() <= 0.8 + 1e-4
+    assert not env._base_collides()[rows].any() and (env.door_angle == 0).all()
+    # The pull begins after the head start: the leaf follows the gripper, the arm keeps up while
+    # the base stands still for the first few waypoints.
+    fails = torch.zeros(5)
+    for _ in range(cfg.head_start_steps + 15):
+        _, _, term, trunc, info = env.step(torch.zeros(5, 2))
+        fails += info["ik_failure"].float()
+        assert not (term | trunc)[rows].any()
+    assert fails[rows].sum() == 0 and (env.door_angle[rows] > 0.05).all()
+    # Off by default: the same resets as a config without the field, bit for bit.
+    plain = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"open": 4, "pick": 1}, seed=3))
+    plain.reset(seed=0)
+    shared = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"open": 4, "pick": 1}, seed=3, open_from_grasp=0.0))
+    shared.reset(seed=0)
+    assert torch.equal(plain.base, shared.base) and torch.equal(plain.q, shared.q) and (plain.goal_index == 0).all()
+    with pytest.raises(ValueError, match="open_from_grasp"):
+        MapMMConfig(main_task="task2", open_from_grasp=1.5)

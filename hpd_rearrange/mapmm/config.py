@@ -30,6 +30,10 @@ class MapMMConfig:
     # desired pose by the IK tolerance, or whose arm would collide, counts as an IK failure.
     action_mode: str = "ee"
     joint_speed: float = 1.0
+    # Share of `open` sub-skill resets that start with the gripper already holding the handle (the
+    # base drawn where the arm reaches it; `MapMMVecEnv._start_at_grasp`), so that the pull is
+    # practised more often; 0 (the default): every open episode starts 1.2–2.2 m away.
+    open_from_grasp: float = 0.0
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
@@ -51,5 +55,7 @@ class MapMMConfig:
                 raise ValueError(f"mapmm.{name}: must be > 0, got {getattr(self, name)}")
         if self.head_start_steps < 0:
             raise ValueError(f"mapmm.head_start_steps: must be ≥ 0, got {self.head_start_steps}")
+        if not 0.0 <= self.open_from_grasp <= 1.0:
+            raise ValueError(f"mapmm.open_from_grasp: a share in [0, 1], got {self.open_from_grasp}")
         if self.ik_iters < 1 or self.episode_pool < 1:
             raise ValueError("mapmm.ik_iters and mapmm.episode_pool must be ≥ 1")

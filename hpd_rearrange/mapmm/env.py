@@ -241,7 +241,51 @@ class MapMMVecEnv:
             p = self._prepare(self.episodes[r])
             start_w = self._to_world(self.base[r:r + 1], start_b)[0]
             self.motion.load(r, p.waypoints, p.goal_of, start_w)
+        if self.cfg.open_from_grasp > 0:  # no draw otherwise: runs without it stay bit-identical
+            for r in rows.nonzero().flatten().tolist():
+                if self._row_task[r] == "open" and float(torch.rand(1, generator=self.gen)) < self.cfg.open_from_grasp:
+                    self._start_at_grasp(r)
         self._update_achieved()
+
+    def _start_at_grasp(self, r: int, tries: int = 20) -> bool:
+        """Start open row `r` at its door_grasp goal: the gripper on the handle (door closed), the
+        base where the arm reaches it comfortably — the gripper 0.6–0.8 m away, within ±30° of the
+        heading, its yaw within ±25° of the base's — clear of the map and the leaf, the arm solved
+        by the IK from the carry joints to well inside tolerance and free of collision. The
+        episode then has its door_open goal left (the grasp bonus is not paid). False (the usual
+        start kept) when no draw of `tries` works."""
+        from .geometry import quat_to_matrix
+
+        grasp = self.goal_poses[r, 0]
+        rot = quat_to_matrix(grasp[None, 3:])[0]
+        yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))  # the gripper's heading (x axis) in the plane
+        keep_base, keep_q = self.base[r].clone(), self.q[r].clone()
+        for _ in range(tries):
+            d, a, rho = (lo + (hi - lo) * float(torch.rand(1, generator=self.gen))
+                         for lo, hi in ((0.6, 0.8), (-0.52, 0.52), (-0.44, 0.44)))
+            heading = yaw - rho
+            self.base[r] = torch.tensor([float(grasp[0]) - d * math.cos(heading + a),
+                                         float(grasp[1]) - d * math.sin(heading + a), wrap_angle(torch.tensor(heading))])
+            if bool(self._base_collides()[r]):
+                continue
+            want = world_to_base(self.base[r:r + 1], grasp[None])
+            q, pos_err, rot_err, _ = self.arm.solve(want[:, :3], want[:, 3:], self.q_carry[None], iters=40,
+                                                    tol_pos=1e-4, tol_rot=1e-4)
+            if float(pos_err[0]) > 0.005 or float(rot_err[0]) > 1e-3:
+                continue
+            q_all = self.q.clone()
+            q_all[r] = q[0]
+            if bool(self._arm_collides(q_all)[r]):
+                continue
+            self.q[r] = q[0]
+            self.goal_index[r] = 1
+            m = self.motion
+            m.cursor[r] = int((m.goal_of[r] == 1).nonzero()[0])
+            m.desired[r] = grasp
+            m.velocity[r] = 0.0
+            return True
+        self.base[r], self.q[r] = keep_base, keep_q
+        return False
 
     @staticmethod
     def _to_world(base, pose_b):
