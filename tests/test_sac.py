@@ -145,7 +145,12 @@ def test_sac_resume_reproduces_the_run(tmp_path):
                                           "total_steps=80"]))
     mid = load_checkpoint(a / "checkpoints" / "last.pt")
     full_run = tmp_path / "full"
-    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={full_run}", "log.checkpoint_every=1"]))
+    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={full_run}", "log.checkpoint_every=1",
+                                          "log.keep_all_checkpoints=true"]))
+    kept = sorted(p.name for p in (full_run / "checkpoints").glob("update_*.pt"))
+    assert kept == ["update_000001.pt", "update_000002.pt"]  # one per checkpoint, the last as last.pt
+    assert load_checkpoint(full_run / "checkpoints" / kept[0])["step"] == 80
+    assert (full_run / "checkpoints" / kept[-1]).read_bytes() == (full_run / "checkpoints" / "last.pt").read_bytes()
     b = tmp_path / "b"
     cfg = load_config(TrainConfig, None, [f"log.run_dir={b}", "total_steps=160"], base=mid["config"])
     train(cfg, resume=str(a / "checkpoints" / "last.pt"))

@@ -16,6 +16,9 @@ differ in start state, goals and reward (all generated from the same layouts, ge
 | place    | 1 room, 1–3 obstacles          | 0.8–1.6 m from the place placement      | place                              |
 | open     | 2 rooms + door, 1–2 obstacles  | 1.2–2.2 m from the handle, room A       | door_grasp → door_open             |
 
+(`MapMMConfig.open_from_grasp` > 0: that share of open resets starts instead on the grasp — the
+gripper on the handle, the base 0.6–0.8 m from it — with door_open left; `MapMMVecEnv._start_at_grasp`.)
+
 Reward (every task; N²M²'s terms plus task progress), per step:
 
 | term            | value                                                     | source |

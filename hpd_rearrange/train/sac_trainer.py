@@ -29,7 +29,7 @@ from ..algos.rollout import TrainingEpisode, check_finite
 from ..algos.sac import SAC, ReplayBuffer, SquashedGaussianActor
 from ..config import to_dict
 from ..contract import MAPMM_TASK_NAMES, TASK_NAMES
-from ..io_utils import atomic_write_text
+from ..io_utils import atomic_write_bytes, atomic_write_text
 from ..policy.sac_nets import FlatLayout
 from . import distributed as dist_utils
 from .checkpoint import (
@@ -278,6 +278,9 @@ class SACTrainer:
                         self.episodes, self.sums, self.count, t0 = [], {}, 0, time.perf_counter()
                         if last or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0):
                             self.save(ckpt_dir / "last.pt")
+                            if cfg.log.keep_all_checkpoints:
+                                atomic_write_bytes(ckpt_dir / f"update_{self.update:06d}.pt",
+                                                   (ckpt_dir / "last.pt").read_bytes())
                             self.logger.write_artifacts()
                             saved = True
                     if stop.take_checkpoint_request() and stop.requested is None:
