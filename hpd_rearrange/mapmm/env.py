@@ -263,9 +263,9 @@ class MapMMVecEnv:
         for _ in range(tries):
             d, a, rho = (lo + (hi - lo) * float(torch.rand(1, generator=self.gen))
                          for lo, hi in ((0.6, 0.8), (-0.52, 0.52), (-0.44, 0.44)))
-            heading = yaw - rho
+            heading = math.atan2(math.sin(yaw - rho), math.cos(yaw - rho))
             self.base[r] = torch.tensor([float(grasp[0]) - d * math.cos(heading + a),
-                                         float(grasp[1]) - d * math.sin(heading + a), wrap_angle(torch.tensor(heading))])
+                                         float(grasp[1]) - d * math.sin(heading + a), heading])
             if bool(self._base_collides()[r]):
                 continue
             want = world_to_base(self.base[r:r + 1], grasp[None])
