@@ -335,8 +335,15 @@ def test_progress_writes_the_curves_of_training_runs_only(tmp_path, capsys):
     curve = json.loads((out / "ssd_task1_s0_curve_in_progress.json").read_text())
     assert curve["step"] == [640, 1280] and curve["success"]["main"] == [0.1, 0.2]
     assert curve["episode_stats"]["ik_failures"] == [[640, 3.0], [1280, 3.0]]
-    # once the run is evaluated its curve lives in the results: the in-progress file goes
+    # results kept from an earlier machine while the run trains again (for its checkpoint): still in progress
     _fake_result(results, "ssd_task1_s0", "task1", 50, 0)
+    assert main(args) == 0
+    assert "ssd_task1_s0 (trained again for its checkpoint): step 1280" in capsys.readouterr().out
+    assert (out / "ssd_task1_s0_curve_in_progress.json").exists()
+    # once the run is trained and evaluated its curve lives in the results: the in-progress file goes
+    (run_dir / "summary.json").write_text(json.dumps({"steps": 1280, "total_steps": 1280}))
+    (run_dir / "checkpoints").mkdir()
+    (run_dir / "checkpoints" / "last.pt").write_bytes(b"")  # trained() reads the summary's budget, not this
     assert main(args) == 0
     assert not (out / "ssd_task1_s0_curve_in_progress.json").exists()
     assert "no run of tab1 is training" in capsys.readouterr().out

@@ -120,10 +120,13 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
     lines = []
     for run in runs:
         in_progress = out / f"{run.name}_curve_in_progress.json"
-        if evaluated(paths, run):
+        hist = paths.run_dir(run) / "history.json"
+        # An evaluated run with an unfinished training here is being trained again for its
+        # checkpoint (a fine-tuning prior; its results are kept): its curve is in progress too.
+        retraining = evaluated(paths, run) and hist.is_file() and not trained(paths, run)
+        if evaluated(paths, run) and not retraining:
             in_progress.unlink(missing_ok=True)
             continue
-        hist = paths.run_dir(run) / "history.json"
         if not hist.is_file():
             continue
         try:
@@ -142,7 +145,8 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
         total = json.loads(summary.read_text()).get("total_steps") if summary.is_file() else None
         if speed and total and total > curve["step"][-1]:
             left = f" (~{(total - curve['step'][-1]) / speed / 3600:.1f} h to {total} at that speed)"
-        lines.append(f"{run.name}: step {curve['step'][-1]}, success {rates or '–'}"
+        lines.append(f"{run.name}{' (trained again for its checkpoint)' if retraining else ''}: step "
+                     f"{curve['step'][-1]}, success {rates or '–'}"
                      + (f", {speed:.0f} steps/s{left}" if speed else "") + f" → {in_progress}")
     return lines
 
