@@ -123,8 +123,9 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
         hist = paths.run_dir(run) / "history.json"
         # An evaluated run with an unfinished training here is being trained again for its
         # checkpoint (a fine-tuning prior; its results are kept): its curve is in progress too.
-        retraining = evaluated(paths, run) and hist.is_file() and not trained(paths, run)
-        if evaluated(paths, run) and not retraining:
+        scored = evaluated(paths, run)
+        retraining = scored and hist.is_file() and not trained(paths, run)
+        if scored and not retraining:
             in_progress.unlink(missing_ok=True)
             continue
         if not hist.is_file():

@@ -29,7 +29,7 @@ from ..algos.rollout import TrainingEpisode, check_finite
 from ..algos.sac import SAC, ReplayBuffer, SquashedGaussianActor
 from ..config import to_dict
 from ..contract import MAPMM_TASK_NAMES, TASK_NAMES
-from ..io_utils import atomic_write_bytes, atomic_write_text
+from ..io_utils import atomic_write_text
 from ..policy.sac_nets import FlatLayout
 from . import distributed as dist_utils
 from .checkpoint import (
@@ -51,6 +51,7 @@ from .trainer import (
     build_env,
     check_env,
     checkpoint_dir,
+    keep_checkpoint_copy,
     remove_stale_temp_files,
     seed_everything,
 )
@@ -279,8 +280,7 @@ class SACTrainer:
                         if last or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0):
                             self.save(ckpt_dir / "last.pt")
                             if cfg.log.keep_all_checkpoints:
-                                atomic_write_bytes(ckpt_dir / f"update_{self.update:06d}.pt",
-                                                   (ckpt_dir / "last.pt").read_bytes())
+                                keep_checkpoint_copy(ckpt_dir, self.update)
                             self.logger.write_artifacts()
                             saved = True
                     if stop.take_checkpoint_request() and stop.requested is None:

@@ -401,7 +401,7 @@ class PPOTrainer:
                             or (cfg.log.checkpoint_every and self.update % cfg.log.checkpoint_every == 0)):
                         self.save(ckpt_dir / "last.pt")
                         if cfg.log.keep_all_checkpoints and info.is_main:
-                            self.save_copy(ckpt_dir / "last.pt", ckpt_dir / f"update_{self.update:06d}.pt")
+                            keep_checkpoint_copy(ckpt_dir, self.update)
                         self.logger.write_artifacts()
                     if interrupted is not None:
                         break
@@ -416,6 +416,7 @@ class PPOTrainer:
         dist_utils.shutdown(info)
         return summary
 
-    @staticmethod
-    def save_copy(src: Path, dst: Path) -> None:
-        atomic_write_bytes(dst, src.read_bytes())
+
+def keep_checkpoint_copy(ckpt_dir: Path, update: int) -> None:
+    """`log.keep_all_checkpoints`: keep the checkpoint just written to last.pt as update_NNNNNN.pt."""
+    atomic_write_bytes(ckpt_dir / f"update_{update:06d}.pt", (ckpt_dir / "last.pt").read_bytes())
