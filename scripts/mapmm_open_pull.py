@@ -16,6 +16,12 @@ the privileged grid; `mapmm reference --reactive`) played through the same measu
 what a pull that works looks like. `--draw K ...` also draws those episodes (indices) as played by
 the last checkpoint given, top-down in a grid (base and gripper paths, IK failures, the leaf where
 it stopped), into `--png`.
+
+`--hand-over pull` lets each checkpoint reach and grasp the handle and the reactive reference
+(look-ahead `--reactive`, default 1) pull the door from wherever the checkpoint grasped it;
+`--hand-over grasp` the other way round (the reference reaches and grasps, the checkpoint pulls).
+Which half of the skill limits the checkpoint: its approach (where it holds the handle when the
+pull starts) or its pull.
 """
 
 from __future__ import annotations
@@ -49,22 +55,51 @@ def _ended(rec: dict) -> str:
     return "truncated" if rec["truncated"] else "stalled"
 
 
-def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
-    """(records, the checkpoint's training step); an int instead of a path: the reactive reference
-    with that look-ahead."""
-    if isinstance(ckpt, int):
-        from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+class HandOver:
+    """`play_episodes`' policy: `grasp` acts until the handle is held, `pull` from then on. Both are
+    asked every step, so that a reactive one keeps its per-row state in step with the episode."""
 
+    def __init__(self, grasp, pull):
+        self.grasp, self.pull = grasp, pull
+        self.env_overrides = {**getattr(grasp, "env_overrides", {}), **getattr(pull, "env_overrides", {})}
+
+    def __call__(self, obs, env):
+        a_grasp, a_pull = self.grasp(obs, env), self.pull(obs, env)
+        rows = torch.arange(env.num_envs)
+        goal = env.goal_codes[rows, env.goal_index.clamp(max=env.goal_codes.shape[1] - 1)]
+        return torch.where((goal == OPEN).unsqueeze(1), a_pull, a_grasp)
+
+
+def play(ckpt: str | int, num: int, seed: int, hand_over: str | None = None,
+         lookahead: int = 1) -> tuple[list[dict], int | None]:
+    """(records, the checkpoint's training step); an int instead of a path: the reactive reference
+    with that look-ahead. `hand_over` ("pull" or "grasp"): the reactive reference (`lookahead`)
+    does that half of the skill, the checkpoint the other."""
+    from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+
+    if isinstance(ckpt, int):
         pol, step = _ReactiveOnEnv(ckpt), None
     else:
         pol = CheckpointPolicy(ckpt)
         step = int(pol.info["step"])
+        if hand_over == "pull":
+            pol = HandOver(pol, _ReactiveOnEnv(lookahead))
+        elif hand_over == "grasp":
+            pol = HandOver(_ReactiveOnEnv(lookahead), pol)
+        elif hand_over is not None:
+            raise ValueError(f"hand_over: expected 'pull' or 'grasp', got {hand_over!r}")
     eps = [generate_episode("open", i, seed) for i in range(num)]
     pull: list[list[tuple]] = [[] for _ in range(num)]  # (v, w, distance, bearing, ik_failure) per pull step
+
+    grasp_pose: list[tuple | None] = [None] * num  # the handle in the base frame when the pull starts
 
     def on_step(start, obs, action, goal, info, live):
         # the desired gripper pose in the base frame, as the policy observed it before acting
         desired = obs["desired_pose"]
+        for r in (live & (goal == OPEN)).nonzero().flatten().tolist():
+            if grasp_pose[start + r] is None:
+                dx, dy = float(desired[r, 0]), float(desired[r, 1])
+                grasp_pose[start + r] = (round(math.hypot(dx, dy), 3), round(math.degrees(math.atan2(dy, dx)), 1))
         for r in (live & (goal == OPEN)).nonzero().flatten().tolist():
             dx, dy = float(desired[r, 0]), float(desired[r, 1])
             pull[start + r].append((float(action[r, 0]), float(action[r, 1]), math.hypot(dx, dy),
@@ -73,6 +108,7 @@ def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
     played = play_episodes(eps, "task2", pol, on_step=on_step)
     records = []
     for i, (ep, rec) in enumerate(zip(eps, played, strict=True)):
+        grip = grasp_pose[i]
         d = ep.door
         hx = d.hinge[0] + d.handle_offset * math.cos(d.closed_yaw)
         hy = d.hinge[1] + d.handle_offset * math.sin(d.closed_yaw)
@@ -84,6 +120,7 @@ def play(ckpt: str | int, num: int, seed: int) -> tuple[list[dict], int | None]:
                         "start_bearing": round(math.remainder(math.atan2(hy - sy, hx - sx) - syaw, math.tau), 3),
                         "obstacles": sum(b.kind == "obstacle" for b in ep.boxes),
                         "pull_steps": len(pull[i]), "first_pull_failure": first,
+                        "handle_at_pull_start": None if grip is None else {"distance": grip[0], "bearing_deg": grip[1]},
                         "pull": _pull_stats(pull[i] if rec["completed"] else
                                             pull[i][max(0, (first or 0) - BEFORE):first or 0])})
     return records, step
@@ -118,7 +155,7 @@ def summarize(records: list[dict]) -> dict:
                                                        if fail else None)}
 
 
-def draw(ckpt: str, indices: list[int], seed: int, out: Path) -> None:
+def draw(ckpt: str, indices: list[int], seed: int, out: Path, hand_over: str | None = None, lookahead: int = 1) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -128,7 +165,12 @@ def draw(ckpt: str, indices: list[int], seed: int, out: Path) -> None:
 
     eps = [generate_episode("open", i, seed) for i in indices]
     traces = {k: Trace() for k in range(len(eps))}
-    recs = play_episodes(eps, "task2", CheckpointPolicy(ckpt), traces=traces)
+    pol = CheckpointPolicy(ckpt)
+    if hand_over:
+        from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+
+        pol = HandOver(pol, _ReactiveOnEnv(lookahead)) if hand_over == "pull" else HandOver(_ReactiveOnEnv(lookahead), pol)
+    recs = play_episodes(eps, "task2", pol, traces=traces)
     cols = min(3, len(eps))
     rows = (len(eps) + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
@@ -159,20 +201,27 @@ def main() -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--draw", type=int, nargs="+", default=None, metavar="K")
     p.add_argument("--png", default=None)
+    p.add_argument("--hand-over", choices=("pull", "grasp"), default=None)
     args = p.parse_args()
+    if args.hand_over and not args.checkpoints:
+        p.error("--hand-over needs at least one checkpoint")
     if args.draw and not (args.png and args.checkpoints):
         p.error("--draw needs --png and at least one checkpoint")
     torch.set_num_threads(1)
     doc = {"episodes": f"generated open episodes 0–{args.num - 1}, seed {args.seed}", "checkpoints": []}
-    players = [*args.checkpoints, *([args.reactive] if args.reactive else [])]
+    if args.hand_over:
+        doc["hand_over"] = (f"the reactive reference (look-ahead {args.reactive or 1}) "
+                            + ("pulls once the checkpoint holds the handle" if args.hand_over == "pull"
+                               else "reaches and grasps, the checkpoint pulls"))
+    players = [*args.checkpoints, *([args.reactive] if args.reactive and not args.hand_over else [])]
     for c in players:
-        recs, step = play(c, args.num, args.seed)
+        recs, step = play(c, args.num, args.seed, args.hand_over, args.reactive or 1)
         name = c if isinstance(c, str) else f"reactive reference, look-ahead {c}"
         doc["checkpoints"].append({"checkpoint": name, "step": step, "summary": summarize(recs), "records": recs})
         print(f"{name} (step {step}): {json.dumps(doc['checkpoints'][-1]['summary'])}")
     atomic_write_text(Path(args.out), json.dumps(doc, indent=1) + "\n")
     if args.draw:
-        draw(args.checkpoints[-1], args.draw, args.seed, Path(args.png))
+        draw(args.checkpoints[-1], args.draw, args.seed, Path(args.png), args.hand_over, args.reactive or 1)
 
 
 if __name__ == "__main__":

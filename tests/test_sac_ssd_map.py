@@ -344,6 +344,25 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     summary = pull.summarize(mine)
     assert summary["success"] == f"{sum(r['completed'] for r in recs)}/2"
     assert summary["grasped"] == sum(r["goals_reached"] >= 1 for r in recs)
+    for r in mine:  # where the handle was when the pull began: only for episodes that began one
+        assert (r["handle_at_pull_start"] is None) == (r["pull_steps"] == 0)
+    # --hand-over: one policy until the handle is held, the other from then on
+    from hpd_rearrange.mapmm.config import MapMMConfig
+    from hpd_rearrange.mapmm.env import GOAL_NAMES, MapMMVecEnv
+
+    def const(value):
+        return lambda obs, env: torch.full((env.num_envs, 2), value)
+
+    env = MapMMVecEnv(MapMMConfig(main_task="task2", tasks={"open": 2}))
+    obs = env.reset(seed=0)
+    rows = torch.arange(2)
+    assert (env.goal_codes[rows, env.goal_index] == GOAL_NAMES.index("door_grasp")).all()
+    env.goal_index[1] += 1  # row 1 now holds the handle: its goal is door_open
+    assert int(env.goal_codes[1, env.goal_index[1]]) == GOAL_NAMES.index("door_open")
+    acted = pull.HandOver(const(0.5), const(-0.25))(obs, env)
+    assert acted[0].tolist() == [0.5, 0.5] and acted[1].tolist() == [-0.25, -0.25]
+    with pytest.raises(ValueError, match="hand_over"):
+        pull.play(ckpt, 1, 5, hand_over="push")
     # nonsense combinations: one error line each, nothing written
     capsys.readouterr()
     assert mapmm_main(["eval", "--task", "open", "--checkpoint", ckpt, "--teachers", "--num", "1",
