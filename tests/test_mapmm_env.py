@@ -143,6 +143,31 @@ def test_determinism_with_a_seed():
     assert obs["local_map"].sum().item() != runs[0][0]
 
 
+def test_scaled_velocity_obs_is_the_velocity_as_shares_of_the_motion_limits():
+    runs = {}
+    for scaled in (False, True):
+        cfg = MapMMConfig(main_task="task2", tasks={"main": 2, "open": 2}, seed=5, head_start_steps=0,
+                          scaled_velocity_obs=scaled)
+        env = MapMMVecEnv(cfg)
+        obs = env.reset(seed=1)
+        g = torch.Generator().manual_seed(0)
+        seen = []
+        for _ in range(15):
+            obs, *_ = env.step(torch.rand(4, 2, generator=g) * 2 - 1)
+            seen.append(obs)
+        runs[scaled] = seen
+    limits = torch.tensor([cfg.ee_speed] * 3 + [cfg.ee_angular_speed] * 3)
+    moving = torch.stack([o["ee_velocity"] for o in runs[False]]).abs().amax(dim=(0, 1))
+    assert moving[:2].min() > 0.02  # the desired pose moves, so the comparison means something
+    for raw, scaled in zip(runs[False], runs[True], strict=True):
+        torch.testing.assert_close(scaled["ee_velocity"], raw["ee_velocity"] / limits)
+        assert scaled["ee_velocity"].abs().max() <= 1.0 + 1e-5
+        for key in raw.keys() - {"ee_velocity"}:  # nothing else changes
+            assert torch.equal(raw[key], scaled[key]), key
+    with pytest.raises(ValueError, match="scaled_velocity_obs"):
+        MapMMConfig(scaled_velocity_obs="yes")
+
+
 def test_nan_action_names_the_dimension():
     env = MapMMVecEnv(MapMMConfig(tasks={"main": 2}))
     env.reset(seed=0)

@@ -34,6 +34,11 @@ class MapMMConfig:
     # base drawn where the arm reaches it; `MapMMVecEnv._start_at_grasp`), so that the pull is
     # practised more often; 0 (the default): every open episode starts 1.2–2.2 m away.
     open_from_grasp: float = 0.0
+    # Observe the desired gripper pose's velocity (`ee_velocity`) as a share of the motion
+    # generator's limits (linear / ee_speed, angular / ee_angular_speed: each within [-1, 1])
+    # instead of in m/s and rad/s (≤ 0.1 and ≤ 0.3), so that it is on the scale of the other
+    # inputs; False (the default) keeps the trained checkpoints' observation.
+    scaled_velocity_obs: bool = False
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
@@ -55,6 +60,8 @@ class MapMMConfig:
                 raise ValueError(f"mapmm.{name}: must be > 0, got {getattr(self, name)}")
         if self.head_start_steps < 0:
             raise ValueError(f"mapmm.head_start_steps: must be ≥ 0, got {self.head_start_steps}")
+        if not isinstance(self.scaled_velocity_obs, bool):
+            raise ValueError(f"mapmm.scaled_velocity_obs: true or false, got {self.scaled_velocity_obs!r}")
         if not 0.0 <= self.open_from_grasp <= 1.0:
             raise ValueError(f"mapmm.open_from_grasp: a share in [0, 1], got {self.open_from_grasp}")
         if self.ik_iters < 1 or self.episode_pool < 1:

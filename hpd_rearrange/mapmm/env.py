@@ -21,7 +21,8 @@ enters the local map and the collision check at its current angle.
 Observations (batch-first float32 tensors, a gymnasium Dict per env):
 `joints` (7, scaled to [-1, 1] by the joint ranges, ±π for the roll joints), `prev_action` (2),
 `ee_pose` (7: achieved gripper position + quaternion wxyz in the base frame), `ee_velocity` (6:
-the desired pose's linear and angular velocity, base frame), `desired_pose` (7, base frame),
+the desired pose's linear and angular velocity, base frame; in m/s and rad/s, or as shares of the
+motion generator's limits with `scaled_velocity_obs`), `desired_pose` (7, base frame),
 `goal_pose` (7: the current goal's pose, base frame), `task_id` (one-hot over MAPMM_TASK_NAMES)
 and `local_map` (1, 30, 30; see `local_map.py`).
 
@@ -468,6 +469,8 @@ class MapMMVecEnv:
         goal_b = world_to_base(self.base, self.goal_poses[rows, gi])
         c, s = self.base[:, 2].cos(), self.base[:, 2].sin()
         vel = self.motion.velocity
+        if self.cfg.scaled_velocity_obs:
+            vel = torch.cat([vel[:, :3] / self.cfg.ee_speed, vel[:, 3:] / self.cfg.ee_angular_speed], dim=1)
 
         def rot(v):
             return torch.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], dim=1)

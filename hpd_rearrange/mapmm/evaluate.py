@@ -18,8 +18,9 @@ deterministic policy are deterministic, so the spread of a Table I cell comes fr
 per seed and the cell is mean ± std over them (population std, as `metrics.summarize_runs`).
 Checkpoints load with `weights_only=True` and are checked against the env's observation layout
 before any weight is read. The env is the evaluation protocol's (speeds, IK, head start, rewards at
-their defaults) except for the action interface a checkpoint was trained with (`ACTION_FIELDS`:
-End-to-End's joint actions), which a policy names in its `env_overrides`.
+their defaults) except for the interface a checkpoint was trained with (`INTERFACE_FIELDS`:
+End-to-End's joint actions, the scaling of the observed gripper velocity), which a policy names in
+its `env_overrides`.
 """
 
 from __future__ import annotations
@@ -36,8 +37,9 @@ from .spec import GOAL_NAMES, MapEpisode
 Policy = Callable[[dict[str, torch.Tensor], MapMMVecEnv], torch.Tensor]
 # on_step(first episode index of the chunk, obs acted on, action, goal code per row, step info, live rows)
 StepHook = Callable[[int, dict[str, torch.Tensor], torch.Tensor, torch.Tensor, dict, torch.Tensor], None]
-# The MapMMConfig fields that are the policy's interface rather than the evaluation protocol.
-ACTION_FIELDS = ("action_mode", "joint_speed")
+# The MapMMConfig fields that are the policy's interface (what it outputs and observes) rather than
+# the evaluation protocol.
+INTERFACE_FIELDS = ("action_mode", "joint_speed", "scaled_velocity_obs")
 
 
 class CheckpointPolicy:
@@ -49,7 +51,7 @@ class CheckpointPolicy:
         self.path = Path(path)
         ckpt = load_checkpoint(self.path)
         trained = ckpt.get("config", {}).get("mapmm", {}) if isinstance(ckpt.get("config"), dict) else {}
-        self.env_overrides = {k: trained[k] for k in ACTION_FIELDS if k in trained}
+        self.env_overrides = {k: trained[k] for k in INTERFACE_FIELDS if k in trained}
         probe = MapMMVecEnv(MapMMConfig(tasks={"main": 1}, **self.env_overrides))
         self.actor, self.layout = load_sac_actor(self.path, probe.single_observation_space, probe.action_dim, ckpt)
         self.info = describe(self.path, ckpt)
@@ -97,8 +99,8 @@ def play_episodes(episodes: Sequence[MapEpisode], main_task: str, policy: Policy
 
         bar = tqdm(total=len(episodes), desc=desc, dynamic_ncols=True)
     overrides = dict(getattr(policy, "env_overrides", {}))
-    if set(overrides) - set(ACTION_FIELDS):
-        raise ValueError(f"policy env_overrides {sorted(set(overrides) - set(ACTION_FIELDS))}: only {ACTION_FIELDS} "
+    if set(overrides) - set(INTERFACE_FIELDS):
+        raise ValueError(f"policy env_overrides {sorted(set(overrides) - set(INTERFACE_FIELDS))}: only {INTERFACE_FIELDS} "
                          "may differ from the evaluation env")
     task = episodes[0].task
     rows_of = "main" if task == main_task else task  # a sub-skill's episodes play on its own rows
