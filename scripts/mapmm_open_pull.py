@@ -70,36 +70,38 @@ class HandOver:
         return torch.where((goal == OPEN).unsqueeze(1), a_pull, a_grasp)
 
 
+def with_reference(checkpoint: CheckpointPolicy, hand_over: str | None, lookahead: int):
+    """The checkpoint alone (`hand_over` None), or sharing the skill with the reactive reference:
+    "pull" (the reference pulls) or "grasp" (the reference reaches and grasps)."""
+    if hand_over is None:
+        return checkpoint
+    from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+
+    if hand_over == "pull":
+        return HandOver(checkpoint, _ReactiveOnEnv(lookahead))
+    if hand_over == "grasp":
+        return HandOver(_ReactiveOnEnv(lookahead), checkpoint)
+    raise ValueError(f"hand_over: expected 'pull' or 'grasp', got {hand_over!r}")
+
+
 def play(ckpt: str | int, num: int, seed: int, hand_over: str | None = None,
          lookahead: int = 1) -> tuple[list[dict], int | None]:
     """(records, the checkpoint's training step); an int instead of a path: the reactive reference
     with that look-ahead. `hand_over` ("pull" or "grasp"): the reactive reference (`lookahead`)
     does that half of the skill, the checkpoint the other."""
-    from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
-
     if isinstance(ckpt, int):
+        from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
+
         pol, step = _ReactiveOnEnv(ckpt), None
     else:
-        pol = CheckpointPolicy(ckpt)
-        step = int(pol.info["step"])
-        if hand_over == "pull":
-            pol = HandOver(pol, _ReactiveOnEnv(lookahead))
-        elif hand_over == "grasp":
-            pol = HandOver(_ReactiveOnEnv(lookahead), pol)
-        elif hand_over is not None:
-            raise ValueError(f"hand_over: expected 'pull' or 'grasp', got {hand_over!r}")
+        checkpoint = CheckpointPolicy(ckpt)
+        pol, step = with_reference(checkpoint, hand_over, lookahead), int(checkpoint.info["step"])
     eps = [generate_episode("open", i, seed) for i in range(num)]
     pull: list[list[tuple]] = [[] for _ in range(num)]  # (v, w, distance, bearing, ik_failure) per pull step
-
-    grasp_pose: list[tuple | None] = [None] * num  # the handle in the base frame when the pull starts
 
     def on_step(start, obs, action, goal, info, live):
         # the desired gripper pose in the base frame, as the policy observed it before acting
         desired = obs["desired_pose"]
-        for r in (live & (goal == OPEN)).nonzero().flatten().tolist():
-            if grasp_pose[start + r] is None:
-                dx, dy = float(desired[r, 0]), float(desired[r, 1])
-                grasp_pose[start + r] = (round(math.hypot(dx, dy), 3), round(math.degrees(math.atan2(dy, dx)), 1))
         for r in (live & (goal == OPEN)).nonzero().flatten().tolist():
             dx, dy = float(desired[r, 0]), float(desired[r, 1])
             pull[start + r].append((float(action[r, 0]), float(action[r, 1]), math.hypot(dx, dy),
@@ -108,7 +110,6 @@ def play(ckpt: str | int, num: int, seed: int, hand_over: str | None = None,
     played = play_episodes(eps, "task2", pol, on_step=on_step)
     records = []
     for i, (ep, rec) in enumerate(zip(eps, played, strict=True)):
-        grip = grasp_pose[i]
         d = ep.door
         hx = d.hinge[0] + d.handle_offset * math.cos(d.closed_yaw)
         hy = d.hinge[1] + d.handle_offset * math.sin(d.closed_yaw)
@@ -120,7 +121,9 @@ def play(ckpt: str | int, num: int, seed: int, hand_over: str | None = None,
                         "start_bearing": round(math.remainder(math.atan2(hy - sy, hx - sx) - syaw, math.tau), 3),
                         "obstacles": sum(b.kind == "obstacle" for b in ep.boxes),
                         "pull_steps": len(pull[i]), "first_pull_failure": first,
-                        "handle_at_pull_start": None if grip is None else {"distance": grip[0], "bearing_deg": grip[1]},
+                        # the first pull step's desired pose is the handle where it was grasped
+                        "handle_at_pull_start": None if not pull[i] else {
+                            "distance": round(pull[i][0][2], 3), "bearing_deg": round(math.degrees(pull[i][0][3]), 1)},
                         "pull": _pull_stats(pull[i] if rec["completed"] else
                                             pull[i][max(0, (first or 0) - BEFORE):first or 0])})
     return records, step
@@ -165,12 +168,7 @@ def draw(ckpt: str, indices: list[int], seed: int, out: Path, hand_over: str | N
 
     eps = [generate_episode("open", i, seed) for i in indices]
     traces = {k: Trace() for k in range(len(eps))}
-    pol = CheckpointPolicy(ckpt)
-    if hand_over:
-        from hpd_rearrange.mapmm.reference import _ReactiveOnEnv
-
-        pol = HandOver(pol, _ReactiveOnEnv(lookahead)) if hand_over == "pull" else HandOver(_ReactiveOnEnv(lookahead), pol)
-    recs = play_episodes(eps, "task2", pol, traces=traces)
+    recs = play_episodes(eps, "task2", with_reference(CheckpointPolicy(ckpt), hand_over, lookahead), traces=traces)
     cols = min(3, len(eps))
     rows = (len(eps) + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 5 * rows), squeeze=False)
