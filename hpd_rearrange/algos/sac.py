@@ -25,6 +25,11 @@ SSD with SAC (Eq. 4, Algorithm 1 lines 8, 11, 12; `ssd`): the actor's loss on a 
 actor under sub-skill i's task id, w_i the stage oracle's relevance stored with each transition;
 the normalisation and KL reduction options are the PPO path's (`ssd.SSDConfig`).
 
+Mirror augmentation (`sac.mirror_prob`, ours, off by default): each replay sample is replaced by
+its left-right mirror image with that probability before the update, where the env defines a
+mirror (`mapmm.symmetry`: the mirror of a transition is a transition of the mirrored floor plan,
+with the same reward), so every experience also teaches its mirror case.
+
 Cost (CPU): the critic's two Q heads share one map encoder, and the actor's Q evaluation reuses
 the critic's features computed without gradient (the critic is frozen in the actor step), so
 each update runs the conv backward twice (critic, actor) rather than four times.
@@ -72,6 +77,9 @@ class SACConfig:
     map_features: int = 256
     map_first_stride: int = 2
     checkpoint_buffer: bool = True  # save the replay buffer in checkpoints (exact resume)
+    # Mirror augmentation: each replay sample is replaced by its left-right mirror image with this
+    # probability (the env must define its mirror, `mirror` below; the map-based system does).
+    mirror_prob: float = 0.0
     log_interval: int = 100  # vector-env steps per logged "update" (checkpoint_every counts these)
 
     def __post_init__(self) -> None:
@@ -91,6 +99,8 @@ class SACConfig:
                              f"map_first_stride {self.map_first_stride}: all must be >= 1")
         if self.log_interval < 1:
             raise ValueError(f"sac.log_interval: must be >= 1, got {self.log_interval}")
+        if not 0.0 <= self.mirror_prob <= 1.0:
+            raise ValueError(f"sac.mirror_prob: must be in [0, 1], got {self.mirror_prob}")
 
     def net_kwargs(self, layout: FlatLayout | None) -> dict:
         return {"layout": layout, "map_channels": list(self.map_channels), "map_features": self.map_features,
@@ -197,8 +207,12 @@ class SAC:
     def __init__(self, obs_dim: int, action_dim: int, cfg: SACConfig, finetune: FinetuneConfig | None = None,
                  prior_actor: SquashedGaussianActor | None = None, device: torch.device | str = "cpu",
                  layout: FlatLayout | None = None, ssd: SSDConfig | None = None,
-                 task_names: tuple[str, ...] = TASK_NAMES):
+                 task_names: tuple[str, ...] = TASK_NAMES, mirror=None):
         self.cfg = cfg
+        if cfg.mirror_prob > 0 and mirror is None:
+            raise ValueError(f"sac.mirror_prob is {cfg.mirror_prob}, but this environment defines no mirror symmetry")
+        # An object with .obs(flat obs) and .action(actions), e.g. mapmm.symmetry.FlatMirror.
+        self.mirror = mirror if cfg.mirror_prob > 0 else None
         self.finetune = finetune or FinetuneConfig()
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.device = torch.device(device)
@@ -325,7 +339,21 @@ class SAC:
         opt.step()
         return norm
 
+    def mirrored(self, batch: Batch) -> Batch:
+        """The batch with each transition replaced by its mirror image with probability
+        `sac.mirror_prob` (observation, next observation and action; reward, terminal and the stage
+        relevance are the mirror image's too)."""
+        flip = (torch.rand(batch.obs.shape[0], device=batch.obs.device) < self.cfg.mirror_prob).unsqueeze(1)
+        m = self.mirror
+        return Batch(obs=torch.where(flip, m.obs(batch.obs), batch.obs),
+                     action=torch.where(flip, m.action(batch.action), batch.action), reward=batch.reward,
+                     prior_reward=batch.prior_reward,
+                     next_obs=torch.where(flip, m.obs(batch.next_obs), batch.next_obs), terminal=batch.terminal,
+                     relevance=batch.relevance)
+
     def update(self, batch: Batch) -> dict[str, float]:
+        if self.mirror is not None:
+            batch = self.mirrored(batch)
         target = self.q_target(batch)
         q_features = self.critic.encoder(batch.obs)
         q1, q2 = self.critic.heads(q_features, batch.action)

@@ -491,6 +491,13 @@ class MapMMVecEnv:
             "local_map": local,
         }
 
+    def flat_mirror(self, layout):
+        """The left-right mirror on flat observations of `layout` and on actions (`symmetry.py`),
+        for SAC's mirror augmentation."""
+        from .symmetry import FlatMirror
+
+        return FlatMirror(layout, self.action_dim, len(MAPMM_TASK_NAMES))
+
     # -- for the reference policy, pictures and tests (privileged) ----------------------------------
     def desired_world(self) -> torch.Tensor:
         return self.motion.desired.clone()

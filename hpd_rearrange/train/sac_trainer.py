@@ -120,8 +120,14 @@ class SACTrainer:
         ssd = cfg.ssd if cfg.ssd.enabled else None
         if ssd is not None:
             ssd.check_tasks(task_names)
+        mirror = None
+        if cfg.sac.mirror_prob > 0:
+            if not hasattr(self.env, "flat_mirror"):
+                raise ValueError(f"sac.mirror_prob is {cfg.sac.mirror_prob}, but env_kind {cfg.env_kind!r} defines "
+                                 "no mirror symmetry (the map-based system does)")
+            mirror = self.env.flat_mirror(self.layout)
         self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device, layout=self.layout,
-                         ssd=ssd, task_names=task_names)
+                         ssd=ssd, task_names=task_names, mirror=mirror)
         if cfg.init_from and not resume:
             self.agent.actor.load_state_dict(load_prior(cfg.init_from, "sac", self.signature(obs_dim)))
         self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed,
