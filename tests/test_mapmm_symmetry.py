@@ -68,7 +68,9 @@ def _play_both(ep, main_task, key, steps, actions=None):
 
     a_env, oa = make(ep)
     b_env, ob = make(mirror_episode(ep))
-    ref = AStarReferencePolicy(a_env, lookahead=1)
+    if actions is None:
+        ref = AStarReferencePolicy(a_env, lookahead=1)
+        actions = lambda t: ref.act()  # noqa: E731
     worst: dict[str, float] = {}
     events, ends = 0, None
     for t in range(steps):
@@ -76,7 +78,7 @@ def _play_both(ep, main_task, key, steps, actions=None):
         for k in m:
             d = (m[k] - ob[k]).abs()
             worst[k] = max(worst.get(k, 0.0), float(d.mean() if k == "local_map" else d.max()))
-        act = ref.act() if actions is None else actions(t)
+        act = actions(t)
         oa, ra, ta, tra, ia = a_env.step(act)
         ob, rb, tb, trb, ib = b_env.step(mirror_action(act))
         worst["reward"] = max(worst.get("reward", 0.0), float((ra - rb).abs().max()))

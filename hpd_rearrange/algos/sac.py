@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 from torch import nn
@@ -345,11 +345,9 @@ class SAC:
         relevance are the mirror image's too)."""
         flip = (torch.rand(batch.obs.shape[0], device=batch.obs.device) < self.cfg.mirror_prob).unsqueeze(1)
         m = self.mirror
-        return Batch(obs=torch.where(flip, m.obs(batch.obs), batch.obs),
-                     action=torch.where(flip, m.action(batch.action), batch.action), reward=batch.reward,
-                     prior_reward=batch.prior_reward,
-                     next_obs=torch.where(flip, m.obs(batch.next_obs), batch.next_obs), terminal=batch.terminal,
-                     relevance=batch.relevance)
+        return replace(batch, obs=torch.where(flip, m.obs(batch.obs), batch.obs),
+                       action=torch.where(flip, m.action(batch.action), batch.action),
+                       next_obs=torch.where(flip, m.obs(batch.next_obs), batch.next_obs))
 
     def update(self, batch: Batch) -> dict[str, float]:
         if self.mirror is not None:
