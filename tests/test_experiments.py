@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, tab1_run
+from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, select, tab1_run
 from hpd_rearrange.experiments.queue import Paths, Queue, lock_run, trained
 from hpd_rearrange.experiments.report import build, claims, markdown, write_report
 
@@ -52,6 +52,23 @@ def test_the_all_plan_gives_every_cell_its_first_seed_before_any_second():
     first = [r.name for r in every if r.seed == 0]
     assert first[:4] == ["ssd_task1_s0", "n2m2_task1_s0", "ssd_task2_s0", "n2m2_task2_s0"]
     assert first[-2:] == ["e2e_task1_s0", "e2e_task2_s0"]  # End-to-End last within its seed
+
+
+def test_only_selects_the_named_runs_with_their_priors(tmp_path, capsys):
+    every = plan("all", [0, 1, 2])
+    picked = select(every, ["ssd_task2_spd_task1_s1", "n2m2_task1_s2"])
+    assert [r.name for r in picked] == ["ssd_task2_s1", "ssd_task2_spd_task1_s1", "n2m2_task1_s2"]  # plan order
+    assert all(r in every for r in picked)
+    assert [r.name for r in select(every, ["ssd_task1_s2", "ssd_task1_s2"])] == ["ssd_task1_s2"]
+    with pytest.raises(ValueError, match="'ssd_task3_s0' not in this plan"):
+        select(every, ["ssd_task1_s0", "ssd_task3_s0"])
+    from hpd_rearrange.experiments.__main__ import main
+
+    # the CLI: an unknown name is one error line (exit 2) before anything is trained
+    assert main(["run", "tab1", "--seeds", "1", "--only", "ssd_task1_s1", "--root", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "'ssd_task1_s1' not in this plan" in err
+    assert not (tmp_path / "runs").exists()
 
 
 def _tiny_runs(steps: int) -> list[RunSpec]:

@@ -1,7 +1,9 @@
 """python -m hpd_rearrange.experiments {run,report,list}
 
   run {tab1,tab2,tab4,all,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
-      Train and evaluate every run of the table (plan.py) that is not done yet: finished runs
+      [--only RUN [RUN ...]]
+      Train and evaluate every run of the table (plan.py) that is not done yet (with --only: the
+      named runs and the priors they fine-tune from, e.g. --only ssd_task1_s2): finished runs
       are never redone, stopped ones continue from their last checkpoint (--resume is the
       default behaviour and may be given for clarity). SIGINT / SIGTERM stop the trainings at a
       checkpoint; the same command continues. tab1, tab2 and tab4 are the map-based system's
@@ -29,7 +31,7 @@ import sys
 from pathlib import Path
 
 from ..io_utils import CliParser, cli_error, data_root, positive_int
-from .plan import STATE_METHODS, TAB1_METHODS, TABLES, plan
+from .plan import STATE_METHODS, TAB1_METHODS, TABLES, plan, select
 
 
 def _results_root(table: str) -> Path:
@@ -62,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--resume", action="store_true", help="(the default) continue stopped runs")
     r.add_argument("--root", default="runs/experiments")
     r.add_argument("--results", default=None, help="default: eval/mapmm/results")
+    r.add_argument("--only", nargs="+", default=None, metavar="RUN",
+                   help="these runs of the table (and their priors) only; names as `list` prints them")
     rep = sub.add_parser("report")
     rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "ssd_state"))
     rep.add_argument("--seeds", type=positive_int, default=3)
@@ -119,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                 note = "  (results kept; its training folder is not here)" if scored and not done else ""
                 print(f"{run.name:36s} trained={done!s:5s} evaluated={scored!s:5s} step={step}{note}")
             return 0
+        if args.only:
+            runs = select(runs, args.only)
         return Queue(runs, paths, _labels(runs), parallel=args.parallel).run()
     except ValueError as e:
         return cli_error(e)

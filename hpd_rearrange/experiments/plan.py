@@ -120,3 +120,19 @@ def plan(table: str, seeds: list[int]) -> list[RunSpec]:
             runs.append(tab1_run("ssd", "task2", s))
             runs += [tab4_run(d, s) for d in MAPMM_SUBSKILLS]
     return runs
+
+
+def select(runs: list[RunSpec], names: list[str]) -> list[RunSpec]:
+    """The named runs of a plan and, before them, the priors they fine-tune from (transitively), in
+    the plan's order — so a queue over the selection trains a missing prior instead of failing."""
+    by_name = {r.name: r for r in runs}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise ValueError(f"--only: {', '.join(map(repr, unknown))} not in this plan "
+                         f"(its runs: {', '.join(by_name)})")
+    keep: set[str] = set()
+    for name in names:
+        while name is not None and name not in keep:
+            keep.add(name)
+            name = by_name[name].prior
+    return [r for r in runs if r.name in keep]
