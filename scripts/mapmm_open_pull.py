@@ -2,6 +2,7 @@
 
     python scripts/mapmm_open_pull.py CKPT [CKPT ...] [--reactive L] [--num 100] [--seed 2001] --out FILE.json
            [--draw K [K ...] --png FILE.png]
+    python scripts/mapmm_open_pull.py --pool FILE.json [FILE.json ...] --out FILE.json
 
 Plays each checkpoint deterministically (tanh of the mean) on `--num` freshly generated `open`
 episodes (seed 2001 by default; training draws seed 0) on open rows, as `mapmm eval --task open`
@@ -16,6 +17,13 @@ the privileged grid; `mapmm reference --reactive`) played through the same measu
 what a pull that works looks like. `--draw K ...` also draws those episodes (indices) as played by
 the last checkpoint given, top-down in a grid (base and gripper paths, IK failures, the leaf where
 it stopped), into `--png`.
+
+`--pool FILE.json [...]` plays nothing: it pools the records of every checkpoint in earlier outputs
+of this script (not the reactive reference's, not hand-over files, whose pulls are not the
+checkpoint's own) and writes one summary of them, with `pull_failure_endings`: per way a grasped
+pull failed, how many, and the median largest door angle and IK failures — a stall with the door
+all but open and no IK failure missed only the goal's tolerance. The same 100 episodes played by
+several checkpoints count once per checkpoint.
 
 `--hand-over pull` lets each checkpoint reach and grasp the handle and the reactive reference
 (look-ahead `--reactive`, default 1) pull the door from wherever the checkpoint grasped it;
@@ -155,7 +163,48 @@ def summarize(records: list[dict]) -> dict:
             "pull_failures_ended": {k: sum(r["ended"] == k for r in fail) for k in sorted({r["ended"] for r in fail})},
             "pull_of_successes": mean_pull(succ), "pull_before_first_failure": mean_pull(fail),
             "median_max_door_angle_of_pull_failures": (round(float(np.median([r["max_door_angle"] for r in fail])), 3)
-                                                       if fail else None)}
+                                                       if fail else None),
+            "pull_failure_endings": endings(records)}
+
+
+def endings(records: list[dict]) -> dict:
+    """The grasped pulls that failed, by how they ended: count, median largest door angle (rad) and
+    median IK failures of each kind."""
+    fail = [r for r in records if r["goals_reached"] >= 1 and r["ended"] != "success"]
+    out = {}
+    for kind in sorted({r["ended"] for r in fail}):
+        rs = [r for r in fail if r["ended"] == kind]
+        out[kind] = {"count": len(rs),
+                     "median_max_door_angle": round(float(np.median([r["max_door_angle"] for r in rs])), 3),
+                     "median_ik_failures": float(np.median([r["ik_failures"] for r in rs]))}
+    return out
+
+
+def pool(paths: list[str]) -> dict:
+    """One summary over the checkpoints' records in earlier outputs of this script (see the module
+    docstring); a file that is not such an output is an error naming it."""
+    records, pooled, skipped = [], [], []
+    for path in paths:
+        try:
+            doc = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"--pool: {path}: cannot be read as JSON ({e})") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("checkpoints"), list):
+            raise ValueError(f"--pool: {path}: no 'checkpoints' list; not an output of this script")
+        if "hand_over" in doc:
+            skipped.append(f"{path} (hand-over)")
+            continue
+        for k, c in enumerate(doc["checkpoints"]):
+            if not isinstance(c, dict) or not isinstance(c.get("records"), list):
+                raise ValueError(f"--pool: {path}: checkpoints[{k}] has no 'records' list")
+            if c.get("step") is None:
+                skipped.append(f"{path}: {c.get('checkpoint')}")
+                continue
+            records += c["records"]
+            pooled.append(f"{path}: {c.get('checkpoint')} (step {c['step']})")
+    if not records:
+        raise ValueError("--pool: no checkpoint's records in " + ", ".join(paths))
+    return {"pooled": pooled, "skipped": skipped, "plays": len(records), "summary": summarize(records)}
 
 
 def draw(ckpt: str, indices: list[int], seed: int, out: Path, hand_over: str | None = None, lookahead: int = 1) -> None:
@@ -200,7 +249,18 @@ def main() -> None:
     p.add_argument("--draw", type=int, nargs="+", default=None, metavar="K")
     p.add_argument("--png", default=None)
     p.add_argument("--hand-over", choices=("pull", "grasp"), default=None)
+    p.add_argument("--pool", nargs="+", default=None, metavar="FILE")
     args = p.parse_args()
+    if args.pool:
+        if args.checkpoints or args.reactive or args.hand_over or args.draw:
+            p.error("--pool reads earlier outputs only: no checkpoints, --reactive, --hand-over or --draw with it")
+        try:
+            doc = pool(args.pool)
+        except ValueError as e:
+            p.error(str(e))
+        atomic_write_text(Path(args.out), json.dumps(doc, indent=1) + "\n")
+        print(json.dumps({"plays": doc["plays"], **doc["summary"]}))
+        return
     if args.hand_over and not args.checkpoints:
         p.error("--hand-over needs at least one checkpoint")
     if args.draw and not (args.png and args.checkpoints):

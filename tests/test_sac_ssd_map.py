@@ -331,11 +331,7 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
         assert isinstance(r["truncated"], bool)
         assert not r["truncated"] or (not r["completed"] and r["ik_failures"] < 20 and r["base_collisions"] < 20)
     # scripts/mapmm_open_pull.py measures the same episodes the same way, and adds the pull
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("open_pull", Path(__file__).parents[1] / "scripts" / "mapmm_open_pull.py")
-    pull = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pull)
+    pull = _open_pull_script()
     mine, step = pull.play(ckpt, 2, 5)
     assert step == 32 and [r["episode_id"] for r in mine] == [r["episode_id"] for r in recs]
     for a, b in zip(mine, recs, strict=True):
@@ -373,3 +369,75 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert len(err) == 2 and all(e.startswith("error:") for e in err)
     assert "--teachers" in err[0] and "pinned set" in err[1]
     assert not (tmp_path / "t").exists() and not (tmp_path / "s").exists()
+
+
+def _open_pull_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("open_pull", Path(__file__).parents[1] / "scripts" / "mapmm_open_pull.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_open_pull_pool_counts_how_the_grasped_pulls_failed(tmp_path, capsys):
+    pull = _open_pull_script()
+
+    def rec(ended, grasped=True, angle=0.5, ik=0, sign=1.0):
+        return {"episode_id": "x", "ended": ended, "goals_reached": 2 if ended == "success" else int(grasped),
+                "ik_failures": ik, "max_door_angle": angle, "sign": sign, "pull": None}
+
+    a = [rec("success", angle=1.309), rec("stalled", angle=1.29), rec("stalled", angle=1.27),
+         rec("ik_limit", angle=0.8, ik=20), rec("stalled", grasped=False, angle=0.0)]
+    b = [rec("ik_limit", angle=1.0, ik=20, sign=-1.0), rec("collision_limit", angle=0.3, ik=2)]
+    ends = pull.endings(a)
+    # the ungrasped stall is not a pull; the medians are per kind
+    assert ends == {"ik_limit": {"count": 1, "median_max_door_angle": 0.8, "median_ik_failures": 20.0},
+                    "stalled": {"count": 2, "median_max_door_angle": 1.28, "median_ik_failures": 0.0}}
+    assert pull.summarize(a)["pull_failure_endings"] == ends
+    first = {"episodes": "e", "checkpoints": [{"checkpoint": "c1", "step": 10, "summary": {}, "records": a},
+                                              {"checkpoint": "reactive reference, look-ahead 1", "step": None,
+                                               "summary": {}, "records": [rec("success")] * 3}]}
+    second = {"episodes": "e", "checkpoints": [{"checkpoint": "c2", "step": 20, "summary": {}, "records": b}]}
+    handover = {"episodes": "e", "hand_over": "h", "checkpoints": [{"checkpoint": "c3", "step": 30, "summary": {},
+                                                                    "records": [rec("success")] * 4}]}
+    paths = []
+    for name, doc in (("a", first), ("b", second), ("h", handover)):
+        paths.append(tmp_path / f"{name}.json")
+        paths[-1].write_text(json.dumps(doc))
+    out = tmp_path / "pooled.json"
+    import sys
+
+    argv = sys.argv
+    try:
+        sys.argv = ["mapmm_open_pull.py", "--pool", *map(str, paths), "--out", str(out)]
+        pull.main()
+    finally:
+        sys.argv = argv
+    doc = json.loads(out.read_text())
+    # only the checkpoints' own records: not the reference's, not a hand-over file's
+    assert doc["plays"] == 7 and len(doc["pooled"]) == 2 and len(doc["skipped"]) == 2
+    s = doc["summary"]
+    assert s["success"] == "1/7" and s["grasped"] == 6 and s["success_given_grasp"] == "1/6"
+    assert s["pull_failures_ended"] == {"collision_limit": 1, "ik_limit": 2, "stalled": 2}
+    assert s["pull_failure_endings"]["ik_limit"] == {"count": 2, "median_max_door_angle": 0.9, "median_ik_failures": 20.0}
+    assert s["grasped_success_by_sign"] == {"-1.0": "0/1", "1.0": "1/5"}
+    # a file that is not this script's output: one error naming it, nothing written
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"runs": []}))
+    with pytest.raises(ValueError, match=r"bad\.json: no 'checkpoints' list"):
+        pull.pool([str(paths[0]), str(bad)])
+    bad.write_text("{")
+    with pytest.raises(ValueError, match=r"bad\.json: cannot be read as JSON"):
+        pull.pool([str(bad)])
+    with pytest.raises(ValueError, match="no checkpoint's records"):
+        pull.pool([str(paths[2])])
+    capsys.readouterr()
+    try:
+        sys.argv = ["mapmm_open_pull.py", "--pool", str(bad), "--out", str(tmp_path / "none.json")]
+        with pytest.raises(SystemExit) as exit_info:
+            pull.main()
+    finally:
+        sys.argv = argv
+    assert exit_info.value.code == 2 and "bad.json" in capsys.readouterr().err
+    assert not (tmp_path / "none.json").exists()
