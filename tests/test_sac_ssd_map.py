@@ -331,7 +331,7 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
         assert isinstance(r["truncated"], bool)
         assert not r["truncated"] or (not r["completed"] and r["ik_failures"] < 20 and r["base_collisions"] < 20)
     # scripts/mapmm_open_pull.py measures the same episodes the same way, and adds the pull
-    pull = _open_pull_script()
+    pull = _script("mapmm_open_pull")
     mine, step = pull.play(ckpt, 2, 5)
     assert step == 32 and [r["episode_id"] for r in mine] == [r["episode_id"] for r in recs]
     for a, b in zip(mine, recs, strict=True):
@@ -359,6 +359,28 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert acted[0].tolist() == [0.5, 0.5] and acted[1].tolist() == [-0.25, -0.25]
     with pytest.raises(ValueError, match="hand_over"):
         pull.play(ckpt, 1, 5, hand_over="push")
+    # scripts/mapmm_pull_critic.py: on a pull row the puller acts, and both actions are scored by the
+    # checkpoint's own critic (min of its twin Q heads)
+    critic_probe = _script("mapmm_pull_critic")
+    policy = CheckpointPolicy(ckpt)
+    critic = critic_probe.load_critic(ckpt, policy)
+    saved = load_checkpoint(Path(ckpt))["agent"]["critic"]
+    assert all(torch.equal(v, saved[k]) for k, v in critic.state_dict().items())
+    scored = critic_probe.ScoredPull(policy, critic, "reference")
+    acted = scored(obs, env)
+    is_pull, q_actor, q_ref, a_actor, a_ref = scored.last
+    assert is_pull.tolist() == [False, True]
+    assert torch.equal(acted[0], a_actor[0]) and torch.equal(acted[1], a_ref[1]) and not torch.equal(a_actor, a_ref)
+    features = critic.encoder(policy.layout.flatten(obs))
+    assert torch.allclose(q_ref, torch.minimum(*critic.heads(features, a_ref)))
+    assert torch.allclose(q_actor, torch.minimum(*critic.heads(features, a_actor)))
+    with pytest.raises(ValueError, match="puller"):
+        critic_probe.ScoredPull(policy, critic, "door")
+    # with the checkpoint pulling, the episodes are the actor's own (as the evaluation played them)
+    doc = critic_probe.probe(ckpt, 2, 5, "checkpoint")
+    assert doc["completed"] == f"{sum(r['completed'] for r in recs)}/2" and doc["step"] == 32
+    parts = [doc[k]["steps"] if doc[k] else 0 for k in ("completed_episodes", "failed_episodes")]
+    assert doc["pull_steps"] == sum(parts) == (doc["all"]["steps"] if doc["all"] else 0)
     # nonsense combinations: one error line each, nothing written
     capsys.readouterr()
     assert mapmm_main(["eval", "--task", "open", "--checkpoint", ckpt, "--teachers", "--num", "1",
@@ -371,17 +393,18 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert not (tmp_path / "t").exists() and not (tmp_path / "s").exists()
 
 
-def _open_pull_script():
+def _script(name: str):
+    """scripts/<name>.py as a module."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("open_pull", Path(__file__).parents[1] / "scripts" / "mapmm_open_pull.py")
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 def test_open_pull_pool_counts_how_the_grasped_pulls_failed(tmp_path, capsys):
-    pull = _open_pull_script()
+    pull = _script("mapmm_open_pull")
 
     def rec(ended, grasped=True, angle=0.5, ik=0, sign=1.0):
         return {"episode_id": "x", "ended": ended, "goals_reached": 2 if ended == "success" else int(grasped),
