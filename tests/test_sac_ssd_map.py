@@ -368,7 +368,9 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert all(torch.equal(v, saved[k]) for k, v in critic.state_dict().items())
     scored = critic_probe.ScoredPull(policy, critic, "reference")
     acted = scored(obs, env)
-    is_pull, q_actor, q_ref, a_actor, a_ref = scored.last
+    is_pull, q_actor, q_ref, a_actor, a_ref, best_q, best_a, two_peaks = scored.last
+    assert torch.equal(best_q, q_actor) and torch.equal(best_a, a_actor)  # no grid: the actor's own
+    assert not two_peaks.any()
     assert is_pull.tolist() == [False, True]
     assert torch.equal(acted[0], a_actor[0]) and torch.equal(acted[1], a_ref[1]) and not torch.equal(a_actor, a_ref)
     features = critic.encoder(policy.layout.flatten(obs))
@@ -376,6 +378,18 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert torch.allclose(q_actor, torch.minimum(*critic.heads(features, a_actor)))
     with pytest.raises(ValueError, match="puller"):
         critic_probe.ScoredPull(policy, critic, "door")
+    # --grid: the best of a 5 × 5 grid of actions, by the same critic
+    gridded = critic_probe.ScoredPull(policy, critic, "checkpoint", grid=5)
+    gridded(obs, env)
+    best_q, best_a, two_peaks = gridded.last[5:]
+    axis = torch.linspace(-1.0, 1.0, 5)  # yaw columns -1, -0.5, 0, 0.5, 1
+    for r in range(2):
+        qs = torch.tensor([[float(torch.minimum(*critic.heads(features[r : r + 1], torch.tensor([[v, w]]))))
+                            for w in axis] for v in axis])
+        assert float(best_q[r]) == pytest.approx(float(qs.max()), abs=1e-5)
+        assert bool(torch.isin(best_a[r], axis).all())
+        left, straight, right = qs[:, 3:].max(), qs[:, 2].max(), qs[:, :2].max()
+        assert bool(two_peaks[r]) == bool(left > straight and right > straight)
     # with the checkpoint pulling, the episodes are the actor's own (as the evaluation played them)
     doc = critic_probe.probe(ckpt, 2, 5, "checkpoint")
     assert doc["completed"] == f"{sum(r['completed'] for r in recs)}/2" and doc["step"] == 32
