@@ -86,18 +86,19 @@ class ScoredPull:
         q_ref = torch.minimum(*self.critic.heads(features, a_ref))
         best_q, best_a = q_actor.clone(), a_actor.clone()
         two_peaks = torch.zeros_like(pull)
-        if self.grid is not None:
-            n, k = features.shape[0], self.grid.shape[0]
-            f = features.repeat_interleave(k, 0)
+        if self.grid is not None and pull.any():  # only pull rows are logged: score the grid there
+            at = pull.nonzero().squeeze(1)
+            n, k = at.numel(), self.grid.shape[0]
+            f = features[at].repeat_interleave(k, 0)
             q = torch.minimum(*self.critic.heads(f, self.grid.repeat(n, 1))).view(n, k)
-            best_q, idx = q.max(1)
-            best_a = self.grid[idx]
+            best_q[at], idx = q.max(1)
+            best_a[at] = self.grid[idx]
             # Q over yaw with two maxima, one turning each way, above the best nearly straight command:
             # a Gaussian actor fitted to it centres between them, i.e. drives straight
             w = self.grid[:, 1]
             band = lambda sel: q[:, sel].max(1).values  # noqa: E731
             straight = band(w.abs() <= 0.1 + 1e-6)
-            two_peaks = (band(w >= 0.3 - 1e-6) > straight) & (band(w <= -0.3 + 1e-6) > straight)
+            two_peaks[at] = (band(w >= 0.3 - 1e-6) > straight) & (band(w <= -0.3 + 1e-6) > straight)
         self.last = (pull, q_actor, q_ref, a_actor, a_ref, best_q, best_a, two_peaks)
         acting = a_ref if self.puller == "reference" else a_actor
         return torch.where(pull.unsqueeze(1), acting, a_actor)

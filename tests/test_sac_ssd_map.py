@@ -378,12 +378,13 @@ def test_subskill_evaluation_plays_generated_episodes_under_the_subskills_task_i
     assert torch.allclose(q_actor, torch.minimum(*critic.heads(features, a_actor)))
     with pytest.raises(ValueError, match="puller"):
         critic_probe.ScoredPull(policy, critic, "door")
-    # --grid: the best of a 5 × 5 grid of actions, by the same critic
+    # --grid: on pull rows the best of a 5 × 5 grid of actions, by the same critic; elsewhere the actor's own
     gridded = critic_probe.ScoredPull(policy, critic, "checkpoint", grid=5)
     gridded(obs, env)
     best_q, best_a, two_peaks = gridded.last[5:]
+    assert float(best_q[0]) == float(q_actor[0]) and torch.equal(best_a[0], a_actor[0]) and not bool(two_peaks[0])
     axis = torch.linspace(-1.0, 1.0, 5)  # yaw columns -1, -0.5, 0, 0.5, 1
-    for r in range(2):
+    for r in (1,):
         qs = torch.tensor([[float(torch.minimum(*critic.heads(features[r : r + 1], torch.tensor([[v, w]]))))
                             for w in axis] for v in axis])
         assert float(best_q[r]) == pytest.approx(float(qs.max()), abs=1e-5)
