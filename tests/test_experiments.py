@@ -11,6 +11,7 @@ import sys
 import time
 
 import pytest
+import torch
 
 from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, select, tab1_run
 from hpd_rearrange.experiments.queue import Paths, Queue, lock_run, trained
@@ -128,6 +129,54 @@ def test_on_a_new_machine_kept_results_stand_and_only_a_needed_prior_is_trained_
     assert rep["kept"]["metrics"] == json.loads(kept)["runs"][0]["metrics"]
     assert rep["retrained"]["step"] == 48 and isinstance(rep["same_episodes"], bool)
     assert ("the same episodes completed" in said) == rep["same_episodes"]
+
+
+def test_a_prior_leaves_its_policy_file_and_a_new_machine_fine_tunes_from_it(tmp_path):
+    """The prior's policy file (actor alone, kept with the results) stands in for its checkpoint on a
+    new machine: the fine-tune starts from the same weights and the prior is not trained again."""
+    from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint, load_for_resume, load_prior
+
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    b, a = _tiny_runs(48)
+    log = open(os.devnull, "w")
+    assert Queue([b, a], paths, {}, eval_num=1, log=log).run() == 0
+    policy = paths.policy_of(a.name)
+    assert policy.is_file() and not paths.policy_of(b.name).exists()  # only runs others fine-tune from
+    full, small = load_checkpoint(paths.checkpoint(a)), load_checkpoint(policy)
+    assert small["policy_only"] and not {"buffer", "rng", "obs"} & set(small)
+    assert set(small["agent"]) == {"actor"} and small["step"] == full["step"] == 48
+    for k, v in full["agent"]["actor"].items():
+        assert torch.equal(small["agent"]["actor"][k], v)
+    assert load_prior(policy, "sac", full["architecture"]).keys() == full["agent"]["actor"].keys()
+    with pytest.raises(CheckpointError, match="policy file .* cannot resume a run"):
+        load_for_resume(policy, "sac")
+    from hpd_rearrange.mapmm.evaluate import CheckpointPolicy
+
+    scored_full, scored_small = CheckpointPolicy(paths.checkpoint(a)), CheckpointPolicy(policy)  # as `mapmm eval`
+    assert scored_small.info["step"] == 48 and scored_small.env_overrides == scored_full.env_overrides
+    x = torch.rand(3, scored_full.layout.dim)
+    assert torch.equal(scored_full.actor.dist(x)[0], scored_small.actor.dist(x)[0])
+    # a new machine: both training folders gone, the fine-tune's results too (it is still to do)
+    import shutil
+
+    shutil.rmtree(paths.root)
+    shutil.rmtree(paths.results / b.name)
+    text = tmp_path / "queue.log"
+    with open(text, "w") as f:
+        assert Queue([b, a], paths, {}, eval_num=1, log=f).run() == 0
+    assert f"{a.name}: evaluated before (its training folder is not here); its fine-tunes start from its " \
+           f"policy file {policy}" in text.read_text()
+    assert not paths.run_dir(a).exists()  # not trained again
+    assert trained(paths, b) and paths.result(b, "task1").is_file()
+    assert load_checkpoint(paths.checkpoint(b))["config"]["finetune"]["prior"] == str(policy)
+    # a finished checkpoint here is preferred to the policy file; an unfinished one is not
+    assert paths.prior_of(a.name) == policy
+    paths.checkpoint(a).parent.mkdir(parents=True)
+    shutil.copy(tmp_path / "results" / a.name / "policy.pt", paths.checkpoint(a))
+    (paths.run_dir(a) / "summary.json").write_text(json.dumps({"steps": 20, "total_steps": 48}))
+    assert paths.prior_of(a.name) == policy
+    (paths.run_dir(a) / "summary.json").write_text(json.dumps({"steps": 48, "total_steps": 48}))
+    assert paths.prior_of(a.name) == paths.checkpoint(a)
 
 
 def test_a_run_held_by_another_queue_is_skipped_with_its_dependants(tmp_path):

@@ -10,9 +10,12 @@ Each run of the plan goes through two steps, each skipped when its output exists
    the results folder (eval/mapmm/results) is what the report reads and what the repository keeps;
    checkpoints stay in <root>.
 The results folder is what a new machine has of a finished run: a run with stored results and
-no training folder is done, unless a run still to do fine-tunes from its checkpoint (Table II);
-then it is trained again (same config and seed) and the new checkpoint is scored beside the kept
-results into <results>/<run>/reproduction.json (the kept records are not overwritten).
+no training folder is done. A run that others fine-tune from (Table II's priors) also leaves its
+policy file there (<results>/<run>/policy.pt: the actor alone, ~1 MB, `save_policy_file`), and
+its fine-tunes start from its checkpoint where that is here, else from the policy file; only a
+prior with neither (one finished before policy files were kept) is trained again (same config
+and seed), its new checkpoint scored beside the kept results into <results>/<run>/reproduction.json
+(the kept records are not overwritten).
 Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
 train at once, each as its own process with one torch thread. A run being trained or scored holds
 an exclusive lock on <root>/<run>/queue.lock (inherited by its training process, so it outlives a
@@ -61,10 +64,26 @@ class Paths:
     def checkpoint_of(self, name: str) -> Path:
         return self.root / name / "checkpoints" / "last.pt"
 
+    def policy_of(self, name: str) -> Path:
+        """The policy file of a finished fine-tuning prior, kept with its results."""
+        return self.results / name / "policy.pt"
+
+    def prior_of(self, name: str) -> Path:
+        """What a fine-tune of `name` starts from: its finished checkpoint where it is here, else its
+        policy file where that is kept, else the checkpoint's path (for the error that it is missing)."""
+        if _trained_at(self.root / name) or not self.policy_of(name).is_file():
+            return self.checkpoint_of(name)
+        return self.policy_of(name)
+
 
 def trained(paths: Paths, run: RunSpec) -> bool:
-    summary = paths.run_dir(run) / "summary.json"
-    if not summary.is_file() or not paths.checkpoint(run).is_file():
+    return _trained_at(paths.run_dir(run))
+
+
+def _trained_at(run_dir: Path) -> bool:
+    """Whether the training in `run_dir` has reached its budget (and left its checkpoint)."""
+    summary, checkpoint = run_dir / "summary.json", run_dir / "checkpoints" / "last.pt"
+    if not summary.is_file() or not checkpoint.is_file():
         return False
     try:
         s = json.loads(summary.read_text())
@@ -76,7 +95,7 @@ def trained(paths: Paths, run: RunSpec) -> bool:
         return int(s["steps"]) >= int(s["total_steps"])
     from ..train.checkpoint import load_checkpoint
 
-    ckpt = load_checkpoint(paths.checkpoint(run))
+    ckpt = load_checkpoint(checkpoint)
     return int(ckpt["step"]) >= int(ckpt["config"]["total_steps"])
 
 
@@ -85,7 +104,7 @@ def evaluated(paths: Paths, run: RunSpec) -> bool:
 
 
 def train_command(paths: Paths, run: RunSpec, python: str = sys.executable) -> list[str]:
-    prior = str(paths.checkpoint_of(run.prior)) if run.prior else None
+    prior = str(paths.prior_of(run.prior)) if run.prior else None
     over = run.train_overrides(str(paths.run_dir(run)), prior)
     if paths.checkpoint(run).is_file():
         # the checkpoint's own config; the run folder and progress bar as this queue wants them
@@ -271,9 +290,14 @@ class Queue:
             elif trained(self.paths, r):
                 done.add(r.name)
                 self._say(f"{r.name}: trained and evaluated before; skipped")
+                self._keep_policy(r)
+            elif self._needed_as_prior(r) and self.paths.policy_of(r.name).is_file():
+                done.add(r.name)
+                self._say(f"{r.name}: evaluated before (its training folder is not here); its fine-tunes start "
+                          f"from its policy file {self.paths.policy_of(r.name)}")
             elif self._needed_as_prior(r):
-                # Its results are kept (in git), its checkpoint is not (a new machine): a fine-tuning
-                # run needs the checkpoint itself, so train it again, with the same config and seed.
+                # Its results are kept (in git), its policy is not (it finished before policy files
+                # were kept, and this is a new machine): train it again, with the same config and seed.
                 pending.append(r)
                 self._retrained.add(r.name)
                 self._say(f"{r.name}: evaluated before, but its checkpoint (a fine-tuning prior) is not in "
@@ -302,6 +326,7 @@ class Queue:
                     self._say(f"{name}: training exited {p.returncode}; see {self.paths.run_dir(run)}/train.log")
                     continue
                 self._evaluate(run)
+                self._keep_policy(run)
                 self._release(name)
                 done.add(name)
             for run in list(pending):
@@ -325,6 +350,7 @@ class Queue:
                 self._locks[run.name] = fd
                 if trained(self.paths, run):
                     self._evaluate(run)
+                    self._keep_policy(run)
                     self._release(run.name)
                     done.add(run.name)
                 else:
@@ -345,6 +371,18 @@ class Queue:
         # The training inherits the lock: it stays held while the training runs, even if this queue dies.
         self._procs[run.name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                  start_new_session=True, pass_fds=(self._locks[run.name],))
+
+    def _keep_policy(self, run: RunSpec) -> None:
+        """A trained run that others in the plan fine-tune from: write its policy file beside its
+        results, once (the fine-tunes that started from it keep pointing at the same weights)."""
+        out = self.paths.policy_of(run.name)
+        if out.is_file() or not any(r.prior == run.name for r in self.runs):
+            return
+        from ..train.checkpoint import save_policy_file
+
+        out.parent.mkdir(parents=True, exist_ok=True)
+        save_policy_file(out, self.paths.checkpoint(run))
+        self._say(f"{run.name}: policy file for its fine-tunes kept in {out}")
 
     def _evaluate(self, run: RunSpec) -> None:
         if evaluated(self.paths, run):

@@ -15,6 +15,10 @@ A checkpoint is one file holding everything an exact resume needs, written atomi
     SAC: agent (actor, critics, targets, optimisers, temperature, prior), buffer (the replay
          buffer, or None), obs, env, rng, random_actions, pending (the log interval in progress)
 
+A **policy file** (`save_policy_file`) is the acting policy alone: algo, architecture, the policy's
+weights, step, update, config and `policy_only: true`; it is read like a checkpoint wherever a
+policy is needed (evaluation, fine-tuning prior) and refused for a resume.
+
 **Only plain data**: tensors, numbers, strings, bools, None, and lists / tuples / dicts of them.
 `save_checkpoint` refuses anything else (naming the field), and `load_checkpoint` reads with
 `torch.load(weights_only=True)`, which cannot run code from the file: a crafted file is an
@@ -146,6 +150,26 @@ def save_sac_checkpoint(path: Path | str, *, architecture: dict, agent: dict, bu
                            "logger": logger})
 
 
+def save_policy_file(path: Path | str, checkpoint: Path | str) -> None:
+    """Write the acting policy of the checkpoint at `checkpoint` alone to `path`, atomically: its algo,
+    architecture, policy weights (SAC actor / PPO network), step, update and config, flagged
+    `policy_only` — no critics, optimisers, replay buffer or RNG states (the map-based system's SAC
+    actor: ~1 MB against a ~200 MB checkpoint). It loads wherever a policy is read — evaluation,
+    `finetune.prior`, `init_from` — with the same checks as the checkpoint, and cannot resume a run.
+    The experiment queue keeps one per fine-tuning prior with the results, so a new machine
+    fine-tunes from it instead of training the prior again."""
+    ckpt = load_checkpoint(checkpoint)
+    algo = ckpt.get("algo")
+    if algo not in ALGOS:
+        raise CheckpointError(f"{checkpoint}: field 'algo' is {algo!r}, expected one of {', '.join(ALGOS)}")
+    weights = {"model": field(checkpoint, ckpt, "model")} if algo in ("ppo", "bc") else \
+        {"agent": {"actor": field(checkpoint, ckpt, "agent", "actor")}}
+    extra = {"demos": ckpt["demos"]} if ckpt.get("demos") is not None else {}
+    save_checkpoint(path, {"algo": algo, "policy_only": True, "architecture": field(checkpoint, ckpt, "architecture"),
+                           **weights, "step": ckpt.get("step"), "update": ckpt.get("update"),
+                           "config": field(checkpoint, ckpt, "config"), **extra})
+
+
 def _refused_global(message: str) -> str | None:
     """The class or function torch's weights-only unpickler refused to import, if that was it."""
     if "Weights only load failed" not in message:
@@ -204,6 +228,9 @@ def require_algo(path: Path | str, ckpt: dict, algo: str, purpose: str) -> None:
 def load_for_resume(path: Path | str, algo: str) -> dict:
     """A checkpoint to continue a run of `algo` from, with every field that needs."""
     ckpt = load_checkpoint(path)
+    if ckpt.get("policy_only"):
+        raise CheckpointError(f"{path}: a policy file (the acting policy's weights only, no optimiser, replay "
+                              "buffer or RNG state) cannot resume a run; resume from the run's checkpoints/last.pt")
     require_algo(path, ckpt, algo, f"cannot resume a{'n' if algo == 'sac' else ''} {algo.upper()} run")
     for name in PPO_FIELDS if algo == "ppo" else SAC_FIELDS:
         field(path, ckpt, name)
