@@ -81,15 +81,34 @@ def test_demos_resume_after_the_last_complete_chunk_and_refuse_other_settings(tm
 
 
 def test_demos_record_new_chunks_until_enough_successes(tmp_path):
+    """One chunk per attempt (--chunk 1) until two are kept. Which attempts the expert misses differs
+    between CPUs (episode 0 is a miss on the Xeon machines here, a success on an AMD EPYC), so the
+    counts are checked against the chunks' own attempt records rather than fixed."""
     out = tmp_path / "new"
-    assert oracle_main(["demos", "--task", "pick", "--num", "1", "--chunk", "1", "--out", str(out),
-                        "--no-progress"]) == 0
+    args = ["demos", "--task", "pick", "--num", "2", "--chunk", "1", "--out", str(out), "--no-progress"]
+    assert oracle_main(args) == 0
     meta = json.loads((out / "meta.json").read_text())
-    # attempt 0 (episode 0, seed 0) is a known expert miss; attempt 1 (the sample's demo) succeeds
-    assert meta["demos"] == 1 and meta["attempts"] == 2 and meta["files"] == ["chunk_00000.h5", "chunk_00001.h5"]
-    with h5py.File(out / "chunk_00001.h5") as f, h5py.File(SAMPLE / "chunk_00000.h5") as g:
-        np.testing.assert_allclose(f["traj_0/actions"][:], g["traj_0/actions"][:], atol=1e-6)  # deterministic
+    n = meta["attempts"]
+    assert meta["demos"] == 2 and n >= 2 and meta["files"] == [f"chunk_{k:05d}.h5" for k in range(n)]
+    records = [json.loads((out / f"chunk_{k:05d}.json").read_text())["hpd_rearrange"]["attempts"] for k in range(n)]
+    assert [len(r) for r in records] == [1] * n and [r[0]["attempt"] for r in records] == list(range(n))
+    kept = [r[0]["kept"] for r in records]
+    assert sum(kept) == 2 and kept[-1]  # it stops at the second kept demo
+    assert all(r[0]["kept"] == r[0]["success"] for r in records) and meta["expert_success"] == pytest.approx(2 / n)
+    for k in range(n):  # only kept attempts leave a trajectory
+        with h5py.File(out / f"chunk_{k:05d}.h5") as f:
+            assert len([g for g in f if g.startswith("traj_")]) == int(kept[k])
     assert not list(out.glob(".chunk_*"))
+    # the same attempt recorded again on this machine gives the same actions (a missing chunk is redone)
+    last = out / f"chunk_{n - 1:05d}.h5"
+    with h5py.File(last) as f:
+        first_actions = f["traj_0/actions"][:]
+    last.unlink()
+    last.with_suffix(".json").unlink()
+    assert oracle_main(args) == 0
+    with h5py.File(last) as f:
+        np.testing.assert_array_equal(f["traj_0/actions"][:], first_actions)
+    assert json.loads((out / "meta.json").read_text())["attempts"] == n
 
 
 def test_expert_takeover_records_which_steps_are_the_experts(tmp_path):

@@ -102,10 +102,12 @@ def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
     assert stamp == {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}  # nothing redone
 
 
-def test_on_a_new_machine_kept_results_stand_and_only_a_needed_prior_is_trained_again(tmp_path):
+def test_on_a_new_machine_kept_results_stand_and_a_prior_is_trained_again_only_without_its_policy_file(tmp_path):
     """Results are kept in git, training folders are not: a run with results but no folder is
-    done, unless a run still to do fine-tunes from its checkpoint; then it is trained again and
-    its new checkpoint scored beside the kept results (reproduction.json)."""
+    done, unless a run still to do fine-tunes from it and neither its checkpoint nor its policy
+    file is there; then it is trained again and its new checkpoint scored beside the kept results
+    (reproduction.json). Once trained, the prior keeps its policy file (the actor alone) with its
+    results, and the next new machine fine-tunes from that: the same weights, no retraining."""
     paths = Paths(tmp_path / "runs", tmp_path / "results")
     b, a = _tiny_runs(48)
     log = open(os.devnull, "w")
@@ -129,17 +131,8 @@ def test_on_a_new_machine_kept_results_stand_and_only_a_needed_prior_is_trained_
     assert rep["kept"]["metrics"] == json.loads(kept)["runs"][0]["metrics"]
     assert rep["retrained"]["step"] == 48 and isinstance(rep["same_episodes"], bool)
     assert ("the same episodes completed" in said) == rep["same_episodes"]
-
-
-def test_a_prior_leaves_its_policy_file_and_a_new_machine_fine_tunes_from_it(tmp_path):
-    """The prior's policy file (actor alone, kept with the results) stands in for its checkpoint on a
-    new machine: the fine-tune starts from the same weights and the prior is not trained again."""
     from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint, load_for_resume, load_prior
 
-    paths = Paths(tmp_path / "runs", tmp_path / "results")
-    b, a = _tiny_runs(48)
-    log = open(os.devnull, "w")
-    assert Queue([b, a], paths, {}, eval_num=1, log=log).run() == 0
     policy = paths.policy_of(a.name)
     assert policy.is_file() and not paths.policy_of(b.name).exists()  # only runs others fine-tune from
     full, small = load_checkpoint(paths.checkpoint(a)), load_checkpoint(policy)
@@ -156,9 +149,7 @@ def test_a_prior_leaves_its_policy_file_and_a_new_machine_fine_tunes_from_it(tmp
     assert scored_small.info["step"] == 48 and scored_small.env_overrides == scored_full.env_overrides
     x = torch.rand(3, scored_full.layout.dim)
     assert torch.equal(scored_full.actor.dist(x)[0], scored_small.actor.dist(x)[0])
-    # a new machine: both training folders gone, the fine-tune's results too (it is still to do)
-    import shutil
-
+    # the next new machine: both training folders gone, the fine-tune's results too (still to do)
     shutil.rmtree(paths.root)
     shutil.rmtree(paths.results / b.name)
     text = tmp_path / "queue.log"
