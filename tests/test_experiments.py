@@ -124,7 +124,7 @@ def test_on_a_new_machine_kept_results_stand_and_a_prior_is_trained_again_only_w
     with open(text, "w") as f:
         assert Queue([b, a], paths, {}, eval_num=1, log=f).run() == 0
     said = text.read_text()
-    assert f"{a.name}: evaluated before, but its checkpoint (a fine-tuning prior)" in said
+    assert f"{a.name}: evaluated before, but neither its finished checkpoint (a fine-tuning prior)" in said
     assert trained(paths, a) and trained(paths, b) and paths.result(b, "task1").is_file()
     assert paths.result(a, "task1").read_text() == kept  # the tables' record is not overwritten
     rep = json.loads((paths.results / a.name / "reproduction.json").read_text())["task1"]

@@ -300,8 +300,10 @@ class Queue:
                 # were kept, and this is a new machine): train it again, with the same config and seed.
                 pending.append(r)
                 self._retrained.add(r.name)
-                self._say(f"{r.name}: evaluated before, but its checkpoint (a fine-tuning prior) is not in "
-                          f"{self.paths.run_dir(r)}; training it again")
+                self._say(f"{r.name}: evaluated before, but neither its finished checkpoint (a fine-tuning prior) "
+                          f"is in {self.paths.run_dir(r)} nor its policy file in {self.paths.policy_of(r.name)}; "
+                          "training it again" + (" (continuing from its last checkpoint)"
+                                                 if self.paths.checkpoint(r).is_file() else ""))
             else:
                 done.add(r.name)
                 self._say(f"{r.name}: evaluated before (its training folder is not here); skipped")
