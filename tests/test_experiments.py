@@ -100,6 +100,16 @@ def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
     stamp = {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}
     assert Queue(runs, paths, {}, eval_num=1, log=open(os.devnull, "w")).run() == 0
     assert stamp == {r.name: paths.checkpoint(r).stat().st_mtime_ns for r in runs}  # nothing redone
+    # the prior keeps its policy file, also in a queue restricted to it (--only) when told the
+    # plan's priors, as the CLI does; a queue over it alone, not told, does not know it is one
+    prior = runs[1]
+    policy = paths.policy_of(prior.name)
+    assert policy.is_file() and not paths.policy_of(runs[0].name).exists()
+    policy.unlink()
+    assert Queue([prior], paths, {}, eval_num=1, log=open(os.devnull, "w")).run() == 0
+    assert not policy.exists()
+    assert Queue([prior], paths, {}, eval_num=1, log=open(os.devnull, "w"), priors={prior.name}).run() == 0
+    assert policy.is_file()
 
 
 def test_on_a_new_machine_kept_results_stand_and_a_prior_is_trained_again_only_without_its_policy_file(tmp_path):

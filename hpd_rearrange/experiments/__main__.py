@@ -123,9 +123,10 @@ def main(argv: list[str] | None = None) -> int:
                 note = "  (results kept; its training folder is not here)" if scored and not done else ""
                 print(f"{run.name:36s} trained={done!s:5s} evaluated={scored!s:5s} step={step}{note}")
             return 0
+        priors = {r.prior for r in runs if r.prior}  # of the whole plan, also under --only
         if args.only:
             runs = select(runs, args.only)
-        return Queue(runs, paths, _labels(runs), parallel=args.parallel).run()
+        return Queue(runs, paths, _labels(runs), parallel=args.parallel, priors=priors).run()
     except ValueError as e:
         return cli_error(e)
 

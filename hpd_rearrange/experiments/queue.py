@@ -241,6 +241,9 @@ class Queue:
     parallel: int = 1
     eval_num: int | None = None  # evaluate on the first N episodes only (tests)
     eval_max_steps: int | None = None  # benchmark runs: a shorter episode horizon (tests)
+    # Names of the runs some run fine-tunes from, in the whole plan (a queue restricted by --only
+    # may not hold the fine-tunes): each keeps its policy file once trained. None: from `runs`.
+    priors: set[str] | None = None
     log: object = sys.stderr
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _locks: dict[str, int] = field(default_factory=dict)
@@ -378,7 +381,8 @@ class Queue:
         """A trained run that others in the plan fine-tune from: write its policy file beside its
         results, once (the fine-tunes that started from it keep pointing at the same weights)."""
         out = self.paths.policy_of(run.name)
-        if out.is_file() or not any(r.prior == run.name for r in self.runs):
+        priors = self.priors if self.priors is not None else {r.prior for r in self.runs}
+        if out.is_file() or run.name not in priors:
             return
         from ..train.checkpoint import save_policy_file
 
