@@ -141,6 +141,11 @@ def test_on_a_new_machine_kept_results_stand_and_a_prior_is_trained_again_only_w
     assert rep["kept"]["metrics"] == json.loads(kept)["runs"][0]["metrics"]
     assert rep["retrained"]["step"] == 48 and isinstance(rep["same_episodes"], bool)
     assert ("the same episodes completed" in said) == rep["same_episodes"]
+    # scoring a retraining again (as on a later machine) keeps the earlier scores under "earlier"
+    first = json.loads((paths.results / a.name / "reproduction.json").read_text())
+    Queue([b, a], paths, {}, eval_num=1, log=log)._check_reproduction(a)
+    again = json.loads((paths.results / a.name / "reproduction.json").read_text())
+    assert again["earlier"] == [first] and again["task1"] == first["task1"]
     from hpd_rearrange.train.checkpoint import CheckpointError, load_checkpoint, load_for_resume, load_prior
 
     policy = paths.policy_of(a.name)

@@ -401,8 +401,9 @@ class Queue:
 
     def _check_reproduction(self, run: RunSpec) -> None:
         """A run trained again for its checkpoint (its results were kept): score the new checkpoint
-        beside the kept results and write both per task to <results>/<run>/reproduction.json, so a
-        fine-tuning prior that differs from the one in the tables is seen, not assumed away."""
+        beside the kept results and write both per task to <results>/<run>/reproduction.json (an
+        earlier retraining's scores kept under "earlier"), so a fine-tuning prior that differs from
+        the one in the tables is seen, not assumed away."""
         again = Paths(self.paths.root, self.paths.run_dir(run) / "reproduction")
         self._say(f"{run.name}: scoring the retrained checkpoint beside its kept results")
         evaluate(again, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
@@ -413,7 +414,11 @@ class Queue:
             self._say(f"{run.name} on {task}: kept {metrics_line(kept['metrics'])}; retrained "
                       f"{metrics_line(new['metrics'])}; "
                       f"{'the same' if report[task]['same_episodes'] else 'DIFFERENT'} episodes completed")
-        atomic_write_text(self.paths.results / run.name / "reproduction.json", json.dumps(report, indent=1) + "\n")
+        out = self.paths.results / run.name / "reproduction.json"
+        if out.is_file():  # an earlier retraining (another machine): keep its scores, newest last
+            old = json.loads(out.read_text())
+            report["earlier"] = [*old.pop("earlier", []), old]
+        atomic_write_text(out, json.dumps(report, indent=1) + "\n")
 
 
 def _run_metrics(path: Path) -> dict:
