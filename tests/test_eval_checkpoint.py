@@ -174,3 +174,23 @@ def test_acts_under_the_task_it_is_asked_for(toy_checkpoint):
     assert int(main.policy.task) == 0 and int(pick.policy.task) == 2
     obs = env_obs(space, np.random.default_rng(1))
     assert not np.array_equal(main.act(obs), pick.act(obs))
+
+
+def test_a_ppo_policy_file_acts_like_its_checkpoint_and_cannot_resume(tmp_path, toy_checkpoint):
+    from hpd_rearrange.train.checkpoint import load_for_resume, load_prior, save_policy_file
+
+    path = tmp_path / "policy.pt"
+    save_policy_file(path, toy_checkpoint)
+    small, full = load_checkpoint(path), load_checkpoint(toy_checkpoint)
+    assert small["policy_only"] and small["algo"] == "ppo" and not {"learner", "rank_states", "logger"} & set(small)
+    space = observation_space("state", 128)
+    a, b = CheckpointPolicy(toy_checkpoint, space, ACTION_SPACE), CheckpointPolicy(path, space, ACTION_SPACE)
+    rng = np.random.default_rng(1)
+    for o in [env_obs(space, rng) for _ in range(3)]:
+        np.testing.assert_array_equal(a.act(o), b.act(o))
+    weights = load_prior(path, "ppo", full["architecture"])
+    assert all(torch.equal(weights[k], v) for k, v in full["model"].items())
+    with pytest.raises(CheckpointError, match="policy file .* cannot resume a run"):
+        load_for_resume(path, "ppo")
+    with pytest.raises(CheckpointError, match="checkpoint not found"):
+        save_policy_file(tmp_path / "x.pt", tmp_path / "missing.pt")
