@@ -71,18 +71,18 @@ class Paths:
     def prior_of(self, name: str) -> Path:
         """What a fine-tune of `name` starts from: its finished checkpoint where it is here, else its
         policy file where that is kept, else the checkpoint's path (for the error that it is missing)."""
-        if _trained_at(self.root / name) or not self.policy_of(name).is_file():
+        if _trained_at(self, name) or not self.policy_of(name).is_file():
             return self.checkpoint_of(name)
         return self.policy_of(name)
 
 
 def trained(paths: Paths, run: RunSpec) -> bool:
-    return _trained_at(paths.run_dir(run))
+    return _trained_at(paths, run.name)
 
 
-def _trained_at(run_dir: Path) -> bool:
-    """Whether the training in `run_dir` has reached its budget (and left its checkpoint)."""
-    summary, checkpoint = run_dir / "summary.json", run_dir / "checkpoints" / "last.pt"
+def _trained_at(paths: Paths, name: str) -> bool:
+    """Whether the training of run `name` has reached its budget (and left its checkpoint)."""
+    summary, checkpoint = paths.root / name / "summary.json", paths.checkpoint_of(name)
     if not summary.is_file() or not checkpoint.is_file():
         return False
     try:
@@ -250,6 +250,10 @@ class Queue:
     _stop: int | None = None
     _retrained: set[str] = field(default_factory=set)  # evaluated runs trained again for their checkpoint
 
+    def __post_init__(self) -> None:
+        if self.priors is None:
+            self.priors = {r.prior for r in self.runs if r.prior}
+
     def _say(self, msg: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=self.log, flush=True)
 
@@ -294,11 +298,12 @@ class Queue:
                 done.add(r.name)
                 self._say(f"{r.name}: trained and evaluated before; skipped")
                 self._keep_policy(r)
-            elif self._needed_as_prior(r) and self.paths.policy_of(r.name).is_file():
-                done.add(r.name)
-                self._say(f"{r.name}: evaluated before (its training folder is not here); its fine-tunes start "
-                          f"from its policy file {self.paths.policy_of(r.name)}")
             elif self._needed_as_prior(r):
+                if self.paths.policy_of(r.name).is_file():
+                    done.add(r.name)
+                    self._say(f"{r.name}: evaluated before (its training folder is not here); its fine-tunes "
+                              f"start from its policy file {self.paths.policy_of(r.name)}")
+                    continue
                 # Its results are kept (in git), its policy is not (it finished before policy files
                 # were kept, and this is a new machine): train it again, with the same config and seed.
                 pending.append(r)
@@ -381,8 +386,7 @@ class Queue:
         """A trained run that others in the plan fine-tune from: write its policy file beside its
         results, once (the fine-tunes that started from it keep pointing at the same weights)."""
         out = self.paths.policy_of(run.name)
-        priors = self.priors if self.priors is not None else {r.prior for r in self.runs}
-        if out.is_file() or run.name not in priors:
+        if out.is_file() or run.name not in self.priors:
             return
         from ..train.checkpoint import save_policy_file
 

@@ -162,8 +162,8 @@ def save_policy_file(path: Path | str, checkpoint: Path | str) -> None:
     algo = ckpt.get("algo")
     if algo not in ALGOS:
         raise CheckpointError(f"{checkpoint}: field 'algo' is {algo!r}, expected one of {', '.join(ALGOS)}")
-    weights = {"model": field(checkpoint, ckpt, "model")} if algo in ("ppo", "bc") else \
-        {"agent": {"actor": field(checkpoint, ckpt, "agent", "actor")}}
+    policy = policy_weights(checkpoint, ckpt)
+    weights = {"model": policy} if algo in ("ppo", "bc") else {"agent": {"actor": policy}}
     extra = {"demos": ckpt["demos"]} if ckpt.get("demos") is not None else {}
     save_checkpoint(path, {"algo": algo, "policy_only": True, "architecture": field(checkpoint, ckpt, "architecture"),
                            **weights, "step": ckpt.get("step"), "update": ckpt.get("update"),
