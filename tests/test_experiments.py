@@ -81,10 +81,31 @@ def _tiny_runs(steps: int) -> list[RunSpec]:
 
 
 def test_queue_trains_priors_first_evaluates_and_never_redoes_a_run(tmp_path):
-    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    """First a segment (--stop-at): the prior trains to the segment's end and is scored into the
+    segments folder (not the results) while its fine-tune waits, and a second queue with the same
+    stop does not train it again; then a queue without it finishes both runs from there."""
+    paths, seg = Paths(tmp_path / "runs", tmp_path / "results"), tmp_path / "segments" / "step20"
     runs = _tiny_runs(48)
+    fine, prior = runs
+    log = tmp_path / "queue.log"
+    with log.open("w") as f:
+        assert Queue(runs, paths, {}, eval_num=1, log=f, stop_at=20, segments=seg).run() == 0
+    text = log.read_text()
+    rec = json.loads((seg / prior.name / "task1.json").read_text())
+    assert rec["runs"][0]["step"] == 20 and (seg / prior.name / "curve.json").is_file()  # 4 envs: 20 is a step
+    assert json.loads((paths.run_dir(prior) / "summary.json").read_text())["stopped_at"] == 20
+    assert not trained(paths, prior) and not paths.results.exists() and not paths.run_dir(fine).exists()
+    assert f"stopped at step 20 and scored in {seg}: {prior.name}" in text
+    assert f"waiting for their prior to finish its budget: {fine.name}" in text
+    stamp = paths.checkpoint(prior).stat().st_mtime_ns
+    assert Queue(runs, paths, {}, eval_num=1, log=open(os.devnull, "w"), stop_at=20, segments=seg).run() == 0
+    assert paths.checkpoint(prior).stat().st_mtime_ns == stamp  # at the segment's end already: not trained again
+    with pytest.raises(ValueError, match="segments"):
+        Queue(runs, paths, {}, stop_at=20)
+
     q = Queue(runs, paths, {}, eval_num=1, log=open(os.devnull, "w"))
     assert q.run() == 0
+    assert f"resume: {paths.checkpoint(prior)}: update" in (paths.run_dir(prior) / "train.log").read_text()
     for r in runs:
         assert trained(paths, r)
         rec = json.loads(paths.result(r, "task1").read_text())

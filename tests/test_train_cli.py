@@ -214,6 +214,30 @@ def test_sac_stops_after_the_interrupted_env_step_and_resumes_exactly(tmp_path, 
                     load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt"))
 
 
+def test_sac_stop_at_ends_a_segment_with_a_checkpoint_that_resumes_exactly(tmp_path, capsys):
+    """--stop-at N: a session that ends at the first env step at or past N (exit 0), a checkpoint there;
+    resumed, the run ends as the uninterrupted one does. A stop at or before the run's step, or for a
+    PPO run, is one error line."""
+    assert main([*SAC_TINY, f"log.run_dir={tmp_path / 'full'}"]) == 0
+    seg = tmp_path / "seg"
+    assert main([*SAC_TINY, f"log.run_dir={seg}", "--stop-at", "50"]) == 0  # 4 envs: step 52 is the first past 50
+    cut = seg / "checkpoints" / "last.pt"
+    summary = json.loads((seg / "summary.json").read_text())
+    assert summary["stopped_at"] == 52 and summary["steps"] == 52 and summary["interrupted"] is None
+    assert load_checkpoint(cut)["vstep"] == 13
+    assert f"stopped at step 52 (--stop-at 50): wrote the checkpoint {cut}" in capsys.readouterr().err
+    assert main(["--resume", str(cut), "--stop-at", "52"]) == 2
+    assert "--stop-at 52: must be past the run's step (52)" in one_line(capsys.readouterr().err)
+    assert main([*TINY, f"log.run_dir={tmp_path / 'ppo'}", "--stop-at", "64"]) == 2
+    assert "segments are for SAC trainings" in one_line(capsys.readouterr().err)
+    assert main(["--resume", str(cut), "--stop-at", "120"]) == 0
+    assert json.loads((seg / "summary.json").read_text())["stopped_at"] == 120
+    assert main(["--resume", str(cut)]) == 0
+    final = json.loads((seg / "summary.json").read_text())
+    assert "stopped_at" not in final and final["steps"] == 160
+    assert_same_run(load_checkpoint(tmp_path / "full" / "checkpoints" / "last.pt"), load_checkpoint(cut))
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_sigusr1_writes_a_checkpoint_and_the_run_goes_on_unchanged(tmp_path, monkeypatch, capsys, algo):
     """SIGUSR1 (a scheduler about to pause the machine): a checkpoint at the next boundary, no stop;

@@ -1,7 +1,7 @@
 """python -m hpd_rearrange.experiments {run,report,list}
 
   run {tab1,tab2,tab4,all,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
-      [--only RUN [RUN ...]]
+      [--only RUN [RUN ...]] [--stop-at STEPS [--segments DIR]]
       Train and evaluate every run of the table (plan.py) that is not done yet (with --only: the
       named runs and the priors they fine-tune from, e.g. --only ssd_task1_s2): finished runs
       are never redone, stopped ones continue from their last checkpoint (--resume is the
@@ -10,6 +10,10 @@
       tables (results in eval/mapmm/results); all is the three as one queue, seed by seed (every
       cell gets its first seed before any cell its second; plan.py); ssd_state is issue 12's controls on the benchmark
       (state mode, reduced scale; results in eval/experiments/ssd_state/results).
+      --stop-at STEPS: segments for machines whose session is shorter than a run — each training
+      stops with a checkpoint at STEPS env steps and that checkpoint is scored into DIR/<run>/
+      (default: eval/mapmm/segments/step<STEPS>; `report --results DIR --out DIR` makes its
+      tables); the same command without --stop-at, or with a later step, goes on from there.
   report [mapmm|ssd_state] [--seeds 3] [--out DIR]
       mapmm (the default): TABLES.md, tables.json and curves.png from the stored results, into
       eval/mapmm; eval/mapmm/table_notes.md, if present, becomes the Notes section.
@@ -66,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--results", default=None, help="default: eval/mapmm/results")
     r.add_argument("--only", nargs="+", default=None, metavar="RUN",
                    help="these runs of the table (and their priors) only; names as `list` prints them")
+    r.add_argument("--stop-at", type=positive_int, default=None, metavar="STEPS",
+                   help="stop each training at STEPS env steps and score that checkpoint (a segment)")
+    r.add_argument("--segments", default=None, help="where segment scores go (default: eval/mapmm/segments/step<STEPS>)")
     rep = sub.add_parser("report")
     rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "ssd_state"))
     rep.add_argument("--seeds", type=positive_int, default=3)
@@ -126,7 +133,13 @@ def main(argv: list[str] | None = None) -> int:
         priors = {r.prior for r in runs if r.prior}  # of the whole plan, also under --only
         if args.only:
             runs = select(runs, args.only)
-        return Queue(runs, paths, _labels(runs), parallel=args.parallel, priors=priors).run()
+        segments = None
+        if args.stop_at is not None:
+            segments = Path(args.segments) if args.segments else results.parent / "segments" / f"step{args.stop_at}"
+        elif args.segments:
+            raise ValueError(f"--segments {args.segments}: only with --stop-at")
+        return Queue(runs, paths, _labels(runs), parallel=args.parallel, priors=priors, stop_at=args.stop_at,
+                     segments=segments).run()
     except ValueError as e:
         return cli_error(e)
 

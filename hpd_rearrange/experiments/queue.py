@@ -24,6 +24,13 @@ and says so, instead of training it twice into one folder. SIGINT / SIGTERM are 
 running trainings, which write a final checkpoint; the queue then stops (exit 130 / 143), and the
 next `run` continues where it stopped. SIGUSR1 is passed on too: each training writes a checkpoint
 and goes on (before a machine may be paused or lost).
+
+Segments (`stop_at`, the CLI's `--stop-at N`): where a run's budget does not fit one session of
+the machine, each training started stops with a checkpoint once it reaches N env steps, and that
+checkpoint is scored on the run's evaluation tasks into <segments>/<run>/ (the results' layout:
+the report reads it like the results, as the tables at N steps of the protocol's runs). A run
+whose checkpoint is already at or past N is scored, not trained; the runs that fine-tune from a
+run that stopped short of its budget wait for a later queue.
 """
 
 from __future__ import annotations
@@ -103,14 +110,29 @@ def evaluated(paths: Paths, run: RunSpec) -> bool:
     return all(paths.result(run, t).is_file() for t in run.eval_tasks) and paths.curve(run).is_file()
 
 
-def train_command(paths: Paths, run: RunSpec, python: str = sys.executable) -> list[str]:
+def train_command(paths: Paths, run: RunSpec, python: str = sys.executable, stop_at: int | None = None) -> list[str]:
     prior = str(paths.prior_of(run.prior)) if run.prior else None
     over = run.train_overrides(str(paths.run_dir(run)), prior)
+    segment = ["--stop-at", str(stop_at)] if stop_at is not None else []
     if paths.checkpoint(run).is_file():
         # the checkpoint's own config; the run folder and progress bar as this queue wants them
         keep = [o for o in over if o.startswith(("log.run_dir=", "log.progress="))]
-        return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *keep]
-    return [python, "-m", "hpd_rearrange.train", "--config", run.config, *over]
+        return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *segment, *keep]
+    return [python, "-m", "hpd_rearrange.train", "--config", run.config, *segment, *over]
+
+
+def checkpoint_step(paths: Paths, run: RunSpec) -> int:
+    """The env step of the run's last checkpoint (0 without one)."""
+    if not paths.checkpoint(run).is_file():
+        return 0
+    from ..train.checkpoint import load_checkpoint
+
+    return int(load_checkpoint(paths.checkpoint(run))["step"])
+
+
+def segment_paths(paths: Paths, segments: Path) -> Paths:
+    """Where the scores of checkpoints stopped at a segment's end go: the results' layout, in `segments`."""
+    return Paths(paths.root, segments)
 
 
 def compact_curve(run_dir: Path) -> dict:
@@ -244,6 +266,8 @@ class Queue:
     # Names of the runs some run fine-tunes from, in the whole plan (a queue restricted by --only
     # may not hold the fine-tunes): each keeps its policy file once trained. None: from `runs`.
     priors: set[str] | None = None
+    stop_at: int | None = None  # segments: stop each training at this env step and score it there
+    segments: Path | None = None  # where segment scores go (needed with stop_at)
     log: object = sys.stderr
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     _locks: dict[str, int] = field(default_factory=dict)
@@ -253,6 +277,8 @@ class Queue:
     def __post_init__(self) -> None:
         if self.priors is None:
             self.priors = {r.prior for r in self.runs if r.prior}
+        if self.stop_at is not None and self.segments is None:
+            raise ValueError("a queue that stops its trainings at a step needs the folder for their scores (segments)")
 
     def _say(self, msg: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=self.log, flush=True)
@@ -317,6 +343,8 @@ class Queue:
                 self._say(f"{r.name}: evaluated before (its training folder is not here); skipped")
         failed: set[str] = set()
         busy: set[str] = set()  # held by another queue (and the runs that need them as priors)
+        stopped: set[str] = set()  # trained to the segment's end (stop_at), short of their budget
+        waiting: set[str] = set()  # their prior is one of those
         while pending or self._procs:
             if self._stop is not None:
                 for p in self._procs.values():
@@ -330,6 +358,11 @@ class Queue:
                 run = next(r for r in self.runs if r.name == name)
                 if self._stop is not None:
                     continue
+                if p.returncode == 0 and self._stopped_here(run):
+                    self._score_segment(run)
+                    self._release(name)
+                    stopped.add(name)
+                    continue
                 if p.returncode != 0 or not trained(self.paths, run):
                     failed.add(name)
                     self._release(name)
@@ -340,6 +373,10 @@ class Queue:
                 self._release(name)
                 done.add(name)
             for run in list(pending):
+                if run.prior in stopped:  # its prior is short of its budget: a later queue goes on
+                    pending.remove(run)
+                    waiting.add(run.name)
+                    continue
                 if run.prior in failed or run.prior in busy:  # its prior could not be trained here
                     pending.remove(run)
                     (failed if run.prior in failed else busy).add(run.name)
@@ -363,18 +400,46 @@ class Queue:
                     self._keep_policy(run)
                     self._release(run.name)
                     done.add(run.name)
+                elif self.stop_at is not None and checkpoint_step(self.paths, run) >= self.stop_at:
+                    self._score_segment(run)  # already at the segment's end (an earlier queue)
+                    self._release(run.name)
+                    stopped.add(run.name)
                 else:
                     self._start(run)
             if self._procs:
                 time.sleep(2.0)
+        if stopped:
+            self._say(f"stopped at step {self.stop_at} and scored in {self.segments}: {', '.join(sorted(stopped))}; "
+                      "run the same command without --stop-at (or with a later step) to continue")
+        if waiting:
+            self._say(f"waiting for their prior to finish its budget: {', '.join(sorted(waiting))}")
         if busy:
             self._say(f"not done here (another queue holds them or their prior): {', '.join(sorted(busy))}")
         if failed:
             self._say(f"failed: {', '.join(sorted(failed))}")
         return 1 if failed or busy else 0
 
+    def _stopped_here(self, run: RunSpec) -> bool:
+        """Whether the run's training ended its session at this queue's segment end (--stop-at)."""
+        if self.stop_at is None:
+            return False
+        summary = self.paths.run_dir(run) / "summary.json"
+        try:
+            return json.loads(summary.read_text()).get("stopped_at") is not None
+        except (OSError, json.JSONDecodeError):
+            return False
+
+    def _score_segment(self, run: RunSpec) -> None:
+        """Score the run's checkpoint at the segment's end into <segments>/<run>/ (once)."""
+        seg = segment_paths(self.paths, self.segments)
+        if evaluated(seg, run):
+            return
+        self._say(f"{run.name}: at step {checkpoint_step(self.paths, run)} (segment end {self.stop_at}); evaluating "
+                  f"on {', '.join(run.eval_tasks)} into {self.segments / run.name}")
+        evaluate(seg, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
+
     def _start(self, run: RunSpec) -> None:
-        cmd = train_command(self.paths, run)
+        cmd = train_command(self.paths, run, stop_at=self.stop_at)
         self.paths.run_dir(run).mkdir(parents=True, exist_ok=True)
         log = open(self.paths.run_dir(run) / "train.log", "a")  # noqa: SIM115 (closed with the process)
         self._say(f"{run.name}: {'resume' if '--resume' in cmd else 'start'}: {' '.join(cmd[1:])}")

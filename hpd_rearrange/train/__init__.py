@@ -21,14 +21,17 @@ def make_trainer(cfg: TrainConfig, resume: str | None = None):
     return PPOTrainer(cfg, resume)
 
 
-def train(cfg: TrainConfig, resume: str | None = None) -> dict:
+def train(cfg: TrainConfig, resume: str | None = None, stop_at: int | None = None) -> dict:
     """Run one training session (rank-local under torchrun); returns the summary dict.
 
     A SIGINT / SIGTERM stops it at an update boundary with a final checkpoint:
     `summary["interrupted"]` is then the signal's name (else None); a SIGUSR1 writes a checkpoint
     there and the run goes on. A resume of a run that is
-    already at `total_steps` writes nothing and returns `summary["already_complete"] = True`."""
-    return make_trainer(cfg, resume).run()
+    already at `total_steps` writes nothing and returns `summary["already_complete"] = True`.
+    `stop_at` (SAC only): end the session with a checkpoint once the run has reached that many env
+    steps (`summary["stopped_at"]`), so a budget can be trained in segments of one session each."""
+    trainer = make_trainer(cfg, resume)
+    return trainer.run() if stop_at is None else trainer.run(stop_at=stop_at)
 
 
 __all__ = ["LogConfig", "TrainConfig", "make_trainer", "train"]

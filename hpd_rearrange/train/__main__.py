@@ -11,7 +11,9 @@ nothing); 2 bad input — a config value, a checkpoint, an episode file — repo
 `error:` line, before anything is written; 130 / 143 stopped by SIGINT (Ctrl-C) / SIGTERM, after
 writing a final checkpoint (at an update boundary: a rollout in progress is dropped) and the
 summary; `--resume` that checkpoint to continue. SIGUSR1 writes a checkpoint at the next update
-boundary and the run goes on.
+boundary and the run goes on. `--stop-at N` (SAC): end with a checkpoint once the run has reached
+N env steps (exit 0; the summary says `stopped_at`), a segment of the budget that fits a machine's
+session; `--resume` that checkpoint for the next one.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ class Args:
     cfg: TrainConfig
     resume: str | None
     print_only: bool
+    stop_at: int | None
     resumed_at: tuple[int, int] | None  # (step, update) of the --resume checkpoint
 
 
@@ -59,6 +62,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     parser.add_argument("--config", help="configs/NAME.yaml or a YAML path (default: configs/default.yaml, a few-minute CPU SSD run)")
     parser.add_argument("--resume", help="checkpoint to continue from (its config is used)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    parser.add_argument("--stop-at", type=int, default=None, metavar="STEPS",
+                        help="SAC: stop with a checkpoint once the run has reached STEPS env steps (resume it later)")
     parser.add_argument("overrides", nargs="*", help="key.sub=value overrides")
     args = parser.parse_args(argv)
     if args.resume and args.config:
@@ -70,7 +75,13 @@ def parse_args(argv: list[str] | None = None) -> Args:
         cfg = load_config(TrainConfig, None, args.overrides, base=field(args.resume, ckpt, "config"))
     else:
         cfg = load_config(TrainConfig, resolve_config(args.config or DEFAULT_CONFIG), args.overrides)
-    return Args(cfg, args.resume, args.print_config, resumed_at)
+    if args.stop_at is not None:
+        if cfg.algo != "sac":
+            raise ConfigError(f"--stop-at {args.stop_at}: segments are for SAC trainings; algo is {cfg.algo!r}")
+        done = resumed_at[0] if resumed_at else 0
+        if args.stop_at <= done:
+            raise ConfigError(f"--stop-at {args.stop_at}: must be past the run's step ({done})")
+    return Args(cfg, args.resume, args.print_config, args.stop_at, resumed_at)
 
 
 def _error(e: BaseException) -> int:
@@ -116,7 +127,7 @@ def _main(argv: list[str] | None) -> int:
         print("interrupted while starting: nothing written", file=sys.stderr)
         return 130
     try:
-        summary = trainer.run()
+        summary = trainer.run() if args.stop_at is None else trainer.run(stop_at=args.stop_at)
     except KeyboardInterrupt:
         print(f"interrupted again while stopping: no final checkpoint written (the last one, if any, is "
               f"{Path(cfg.log.run_dir) / 'checkpoints' / 'last.pt'})", file=sys.stderr)
@@ -133,6 +144,10 @@ def _main(argv: list[str] | None) -> int:
                   f"{summary['updates']}, step {summary['steps']}) and the summary; continue with: "
                   f"python -m hpd_rearrange.train --resume {summary['checkpoint']}", file=sys.stderr)
         return 128 + signal.Signals[name].value
+    if summary.get("stopped_at") is not None and main_rank:
+        print(f"stopped at step {summary['stopped_at']} (--stop-at {args.stop_at}): wrote the checkpoint "
+              f"{summary['checkpoint']}; continue with: python -m hpd_rearrange.train --resume {summary['checkpoint']}",
+              file=sys.stderr)
     return 0
 
 

@@ -12,7 +12,9 @@ Checkpoints hold the agent, the replay buffer (`sac.checkpoint_buffer`), the env
 envs), the RNGs and the log interval in progress, so a resume continues exactly. SIGINT /
 SIGTERM are acted on after the env step (and its gradient steps) in progress: the run saves a
 final checkpoint there and stops (`summary["interrupted"]` names the signal); SIGUSR1 writes a
-checkpoint there and goes on.
+checkpoint there and goes on. `run(stop_at=N)` ends the session at the first env step at or past
+N env steps with a checkpoint there (`summary["stopped_at"]`), a budget's segment that fits a
+machine's session; `--resume` goes on from it.
 """
 
 from __future__ import annotations
@@ -243,7 +245,8 @@ class SACTrainer:
                         next_obs=real_next, terminal=terminated.to(self.device).float(), **rows)
         self.obs = nxt
 
-    def run(self) -> dict:
+    def run(self, stop_at: int | None = None) -> dict:
+        """Train to total_steps, or (stop_at) until the run has reached stop_at env steps."""
         cfg, sac, env = self.cfg, self.cfg.sac, self.env
         n = env.num_envs
         ckpt_dir = checkpoint_dir(cfg)
@@ -251,12 +254,15 @@ class SACTrainer:
             print(already_complete_note(self.resumed_from, self.step, self.update, cfg.total_steps), file=sys.stderr)
             env.close()
             return self._summary(0, 1.0, None, already_complete=True)
+        if stop_at is not None and stop_at <= self.step:
+            env.close()
+            raise ValueError(f"stop at step {stop_at}: the run is already at step {self.step}")
         remove_stale_temp_files(Path(cfg.log.run_dir))
         self.logger.start(self.step)
         session_start, session_steps = time.perf_counter(), 0
         t0 = time.perf_counter()
         stop = StopSignals(immediate=False, abort_on_second=True)  # acted on after the env step in progress
-        interrupted = None
+        interrupted, stopped_at = None, None
         try:
             with stop:
                 while self.vstep < self.total_vsteps:
@@ -295,8 +301,10 @@ class SACTrainer:
                             self.logger.write_artifacts()
                             saved = True
                         print(f"SIGUSR1: wrote the checkpoint at step {self.step}; the run goes on", file=sys.stderr)
-                    if stop.requested is not None:
+                    segment_done = stop_at is not None and self.step >= stop_at and not last
+                    if stop.requested is not None or segment_done:
                         interrupted = stop.requested
+                        stopped_at = None if interrupted else self.step
                         if not saved:
                             self.save(ckpt_dir / "last.pt")
                             self.logger.write_artifacts()
@@ -304,6 +312,7 @@ class SACTrainer:
         finally:
             self.logger.close()
             env.close()
-        summary = self._summary(session_steps, time.perf_counter() - session_start, interrupted)
+        extra = {"stopped_at": stopped_at} if stopped_at is not None else {}
+        summary = self._summary(session_steps, time.perf_counter() - session_start, interrupted, **extra)
         atomic_write_text(Path(cfg.log.run_dir) / "summary.json", json.dumps(summary, indent=1))
         return summary
