@@ -316,6 +316,18 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
     doc = json.loads((tmp_path / "out" / "tables.json").read_text())
     assert doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][0] != doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][1]
     assert "## Notes\n\ntuned nothing" in (tmp_path / "out" / "TABLES.md").read_text()
+    # a segment's cells (scored before the runs' budget) say at which step; a finished one does not
+    from hpd_rearrange.experiments.plan import tab2_run
+
+    seg = tmp_path / "segment"
+    budget = {"total_steps": 1_000_000}
+    _fake_result(seg, tab2_run("spd", "task1", 0).name, "task1", 70, 0, seeds_step=96_000, config=budget)
+    _fake_result(seg, tab2_run("rl", "task1", 0).name, "task1", 40, 0, seeds_step=1_000_000, config=budget)
+    md = markdown(build(seg, [0, 1, 2]), command="python -m hpd_rearrange.experiments report --results seg")
+    assert "| N²M² + SSD (Task 1) + SPD (Task 2) (1 seed; at 96k steps, mid-training) | 0.00 ± 0.00 | 0.00 ± 0.00 " \
+           "| 70 ± 0 |" in md
+    assert "| N²M² + SSD (Task 1) + RL (Task 2) (1 seed) | 0.00 ± 0.00 | 0.00 ± 0.00 | 40 ± 0 |" in md
+    assert "Regenerate with `python -m hpd_rearrange.experiments report --results seg`." in md
 
 
 def test_state_controls_plan_isolates_one_thing_per_control():

@@ -106,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
 
             out = Path(args.out) if args.out else results.parent
             notes_file = out / "table_notes.md"
-            write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "")
+            command = "python -m hpd_rearrange.experiments report" + (
+                f" --seeds {args.seeds}" if args.seeds != 3 else "") + (
+                f" --results {args.results}" if args.results else "") + (f" --out {args.out}" if args.out else "")
+            write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "", command)
             print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'} and {out / 'curves.png'}")
             return 0
         from .queue import Paths, Queue, evaluated, trained, write_progress

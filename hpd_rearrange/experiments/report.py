@@ -93,7 +93,8 @@ def cell(results: Path, specs: list[RunSpec], task: str) -> dict | None:
     summary = summarize_runs([r["episodes"] for r in per_run])
     by_seed = {seed_of[n]: episode_metrics(r["episodes"]) for (n, _), r in zip(found, per_run, strict=True)}
     return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found), "by_seed": by_seed,
-            "steps": [r["step"] for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
+            "steps": [r["step"] for r in per_run],
+            "total_steps": [(r.get("config") or {}).get("total_steps") for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
             "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}
 
 
@@ -108,12 +109,22 @@ def _paper(vals) -> list[str]:
     return ["–" if v is None else (f"{v:.0f}" if i >= 2 else f"{v:.2f}") for i, v in enumerate(vals)]
 
 
+def _short_of_budget(cells: list[dict | None]) -> list[int]:
+    """The steps of the row's checkpoints that were scored before their run's budget (mid-training)."""
+    return sorted({st for c in cells if c for st, total in zip(c["steps"], c.get("total_steps") or [], strict=False)
+                   if total is not None and st < total})
+
+
 def _row_label(label: str, cells: list[dict | None]) -> str:
     seeds = sorted({c["seeds"] for c in cells if c})
     if not seeds:
         return label
     low = [s for s in seeds if s < SEEDS_PER_CELL]
-    return label + (f" ({'/'.join(map(str, seeds))} seed{'s' if max(seeds) > 1 else ''})" if low else "")
+    notes = [f"{'/'.join(map(str, seeds))} seed{'s' if max(seeds) > 1 else ''}"] if low else []
+    short = _short_of_budget(cells)
+    if short:
+        notes.append("at " + "/".join(f"{st // 1000}k" for st in short) + " steps, mid-training")
+    return label + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def _head(tasks) -> list[str]:
@@ -214,12 +225,13 @@ def claims(t: dict) -> list[str]:
     return lines
 
 
-def markdown(t: dict, notes: str = "") -> str:
+def markdown(t: dict, notes: str = "", command: str = "python -m hpd_rearrange.experiments report") -> str:
     lines = ["# Map-based system: Tables I, II and IV", "",
              "Ours: Fetch in our kinematic map-based system (`hpd_rearrange/mapmm`), 100 episodes of the pinned "
              "evaluation set per task, deterministic actions, mean ± std over training seeds (a row with fewer than "
              f"{SEEDS_PER_CELL} seeds says how many). Paper: Husky + UR5 in Gazebo/ROS — a different robot and "
-             "simulator, shown for reference only. Regenerate with `python -m hpd_rearrange.experiments report`.", ""]
+             "simulator, shown for reference only. A row scored before its runs' budget says at which step "
+             f"(mid-training). Regenerate with `{command}`.", ""]
     lines += ["## Table I — SSD against its baselines", "", *_head(TASKS)]
     for label, cells in t["tab1"].items():
         lines.append(f"| {_row_label(label, list(cells.values()))} | "
@@ -303,9 +315,10 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     return True
 
 
-def write_report(results: Path, out: Path, seeds: list[int], notes: str = "") -> dict:
+def write_report(results: Path, out: Path, seeds: list[int], notes: str = "",
+                 command: str = "python -m hpd_rearrange.experiments report") -> dict:
     t = build(results, seeds)
-    atomic_write_text(out / "TABLES.md", markdown(t, notes))
+    atomic_write_text(out / "TABLES.md", markdown(t, notes, command))
     plain = {tab: {row: {task: c for task, c in cells.items()} for row, cells in rows.items()}
              for tab, rows in t.items()}
     atomic_write_text(out / "tables.json", json.dumps(plain, indent=1) + "\n")
