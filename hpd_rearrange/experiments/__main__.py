@@ -109,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
             command = "python -m hpd_rearrange.experiments report" + (
                 f" --seeds {args.seeds}" if args.seeds != 3 else "") + (
                 f" --results {args.results}" if args.results else "") + (f" --out {args.out}" if args.out else "")
+            curves = out / "curves.png"
+            curves.unlink(missing_ok=True)  # drawn again below, if there are Table I curves to draw
             write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "", command)
-            print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'} and {out / 'curves.png'}")
+            drawn = f" and {curves}" if curves.is_file() else " (no Table I training curves to draw)"
+            print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'}{drawn}")
             return 0
         from .queue import Paths, Queue, evaluated, trained, write_progress
 
