@@ -69,6 +69,11 @@ def test_only_selects_the_named_runs_with_their_priors(tmp_path, capsys):
     assert main(["run", "tab1", "--seeds", "1", "--only", "ssd_task1_s1", "--root", str(tmp_path / "runs")]) == 2
     err = capsys.readouterr().err
     assert "error:" in err and "'ssd_task1_s1' not in this plan" in err
+    # segments: --segments needs --stop-at, and the benchmark's PPO controls have none
+    assert main(["run", "tab1", "--seeds", "1", "--segments", "x", "--root", str(tmp_path / "runs")]) == 2
+    assert "--segments x: only with --stop-at" in capsys.readouterr().err
+    assert main(["run", "ssd_state", "--seeds", "1", "--stop-at", "64", "--root", str(tmp_path / "runs")]) == 2
+    assert "segments are for the map-based tables' SAC runs" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
 
 

@@ -140,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.only:
             runs = select(runs, args.only)
         segments = None
+        if args.stop_at is not None and args.table == "ssd_state":
+            raise ValueError(f"--stop-at {args.stop_at}: segments are for the map-based tables' SAC runs, not "
+                             "ssd_state's PPO runs")
         if args.stop_at is not None:
             segments = Path(args.segments) if args.segments else results.parent / "segments" / f"step{args.stop_at}"
         elif args.segments:

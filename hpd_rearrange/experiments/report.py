@@ -94,7 +94,8 @@ def cell(results: Path, specs: list[RunSpec], task: str) -> dict | None:
     by_seed = {seed_of[n]: episode_metrics(r["episodes"]) for (n, _), r in zip(found, per_run, strict=True)}
     return {"summary": summary, "runs": [n for n, _ in found], "seeds": len(found), "by_seed": by_seed,
             "steps": [r["step"] for r in per_run],
-            "total_steps": [(r.get("config") or {}).get("total_steps") for r in per_run], "config_sha256": [config_hash(r["config"]) for r in per_run],
+            "total_steps": [(r.get("config") or {}).get("total_steps") for r in per_run],
+            "config_sha256": [config_hash(r["config"]) for r in per_run],
             "code": [d.get("code") for _, d in found], "episodes": found[0][1]["episodes"]}
 
 

@@ -30,6 +30,8 @@ def train(cfg: TrainConfig, resume: str | None = None, stop_at: int | None = Non
     already at `total_steps` writes nothing and returns `summary["already_complete"] = True`.
     `stop_at` (SAC only): end the session with a checkpoint once the run has reached that many env
     steps (`summary["stopped_at"]`), so a budget can be trained in segments of one session each."""
+    if stop_at is not None and cfg.algo != "sac":
+        raise ValueError(f"stop_at {stop_at}: segments are for SAC trainings; algo is {cfg.algo!r}")
     trainer = make_trainer(cfg, resume)
     return trainer.run() if stop_at is None else trainer.run(stop_at=stop_at)
 
