@@ -130,10 +130,6 @@ def checkpoint_step(paths: Paths, run: RunSpec) -> int:
     return int(load_checkpoint(paths.checkpoint(run))["step"])
 
 
-def segment_paths(paths: Paths, segments: Path) -> Paths:
-    """Where the scores of checkpoints stopped at a segment's end go: the results' layout, in `segments`."""
-    return Paths(paths.root, segments)
-
 
 def compact_curve(run_dir: Path) -> dict:
     """step, per-task recent success and return, and the env's episode stats of the main task."""
@@ -431,11 +427,11 @@ class Queue:
 
     def _score_segment(self, run: RunSpec) -> None:
         """Score the run's checkpoint at the segment's end into <segments>/<run>/ (once)."""
-        seg = segment_paths(self.paths, self.segments)
+        seg = Paths(self.paths.root, self.segments)  # the results' layout, in the segments folder
         if evaluated(seg, run):
             return
-        self._say(f"{run.name}: at step {checkpoint_step(self.paths, run)} (segment end {self.stop_at}); evaluating "
-                  f"on {', '.join(run.eval_tasks)} into {self.segments / run.name}")
+        self._say(f"{run.name}: at the segment's end (step {self.stop_at} or past it); evaluating on "
+                  f"{', '.join(run.eval_tasks)} into {self.segments / run.name} (the records give the step)")
         evaluate(seg, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
 
     def _start(self, run: RunSpec) -> None:
