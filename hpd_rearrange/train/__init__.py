@@ -1,5 +1,6 @@
 """`python -m hpd_rearrange.train`: configs, the PPO and SAC training loops, checkpoints."""
 
+from ..config import ConfigError
 from .config import LogConfig, TrainConfig
 
 
@@ -21,6 +22,16 @@ def make_trainer(cfg: TrainConfig, resume: str | None = None):
     return PPOTrainer(cfg, resume)
 
 
+def check_stop_at(cfg: TrainConfig, stop_at: int | None, step: int = 0) -> None:
+    """A segment's end (`stop_at`) must be for a SAC run and past the run's step, else ConfigError."""
+    if stop_at is None:
+        return
+    if cfg.algo != "sac":
+        raise ConfigError(f"--stop-at {stop_at}: segments are for SAC trainings; algo is {cfg.algo!r}")
+    if stop_at <= step:
+        raise ConfigError(f"--stop-at {stop_at}: must be past the run's step ({step})")
+
+
 def train(cfg: TrainConfig, resume: str | None = None, stop_at: int | None = None) -> dict:
     """Run one training session (rank-local under torchrun); returns the summary dict.
 
@@ -30,8 +41,7 @@ def train(cfg: TrainConfig, resume: str | None = None, stop_at: int | None = Non
     already at `total_steps` writes nothing and returns `summary["already_complete"] = True`.
     `stop_at` (SAC only): end the session with a checkpoint once the run has reached that many env
     steps (`summary["stopped_at"]`), so a budget can be trained in segments of one session each."""
-    if stop_at is not None and cfg.algo != "sac":
-        raise ValueError(f"stop_at {stop_at}: segments are for SAC trainings; algo is {cfg.algo!r}")
+    check_stop_at(cfg, stop_at)
     trainer = make_trainer(cfg, resume)
     return trainer.run() if stop_at is None else trainer.run(stop_at=stop_at)
 

@@ -75,12 +75,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
         cfg = load_config(TrainConfig, None, args.overrides, base=field(args.resume, ckpt, "config"))
     else:
         cfg = load_config(TrainConfig, resolve_config(args.config or DEFAULT_CONFIG), args.overrides)
-    if args.stop_at is not None:
-        if cfg.algo != "sac":
-            raise ConfigError(f"--stop-at {args.stop_at}: segments are for SAC trainings; algo is {cfg.algo!r}")
-        done = resumed_at[0] if resumed_at else 0
-        if args.stop_at <= done:
-            raise ConfigError(f"--stop-at {args.stop_at}: must be past the run's step ({done})")
+    from . import check_stop_at
+
+    check_stop_at(cfg, args.stop_at, resumed_at[0] if resumed_at else 0)
     return Args(cfg, args.resume, args.print_config, args.stop_at, resumed_at)
 
 
