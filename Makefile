@@ -2,7 +2,7 @@
 # a target only redoes what changed (stamp files inside $(VENV)).
 #
 #   make setup   virtualenv + package + CPU Vulkan driver + render smoke check
-#   make test    set-up, then the test suite (PYTEST_ARGS="-k foo -x" to pass options)
+#   make test    set-up, then the test suite, one worker per CPU (PYTEST_ARGS="-k foo -x", TEST_WORKERS=0)
 #   make train   set-up, then the default training run (TRAIN_ARGS="--config ssd_easy" for others)
 #   make lint    ruff on hpd_rearrange and tests
 #   make clean   stamps and caches (never runs/)
@@ -10,6 +10,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 PYTEST_ARGS ?=
+# pytest-xdist workers for `make test`: one per CPU (`auto`); TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= auto
 TRAIN_ARGS ?=
 
 PY := $(VENV)/bin/python
@@ -41,9 +43,10 @@ $(VENV)/.vulkan-checked: scripts/ensure_cpu_vulkan.sh | $(PY)
 	bash scripts/ensure_cpu_vulkan.sh
 	@touch $@
 
-# test: the whole suite (tests/, from pyproject.toml).
+# test: the whole suite (tests/, from pyproject.toml), over $(TEST_WORKERS) workers; worksteal because a
+# few tests take minutes and most take a second.
 test: setup
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
 
 # train: the trainer's embedded default (a CPU-sized SSD run in state mode); TRAIN_ARGS passes options.
 train: setup

@@ -12,7 +12,6 @@ from functools import partial
 import gymnasium as gym
 import torch
 from torch import nn
-from torchvision.models import resnet as tv_resnet
 
 from .config import PolicyConfig
 from .normalization import RunningNorm
@@ -112,6 +111,10 @@ class ResNetDepthEncoder(nn.Module):
         self.max_depth = cfg.max_depth
         channels = layout.image_shape[0] * len(layout.image_keys)
         norm = (partial(nn.GroupNorm, cfg.resnet_groups) if cfg.resnet_norm == "group" else nn.BatchNorm2d)
+        # imported here: torchvision adds seconds to every process start, and state and map-based
+        # runs never build this encoder
+        from torchvision.models import resnet as tv_resnet
+
         trunk = getattr(tv_resnet, cfg.resnet)(weights=None, norm_layer=norm)
         trunk.conv1 = nn.Conv2d(channels, trunk.conv1.out_channels, kernel_size=7, stride=2, padding=3, bias=False)
         self.trunk = nn.Sequential(trunk.conv1, trunk.bn1, trunk.relu, trunk.maxpool,
