@@ -379,14 +379,17 @@ def test_envs_package_imports_without_the_simulator():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_learners_do_not_import_the_simulator_package():
-    """algos/ and policy/ depend on the simulator-free contract, never on hpd_rearrange.envs."""
+def test_learners_do_not_import_the_simulator_package_nor_torchvision():
+    """algos/ and policy/ depend on the simulator-free contract, never on hpd_rearrange.envs; and
+    torchvision (seconds at every process start) is imported only when a depth encoder is built, so
+    neither the learners nor the train and map-based evaluation modules import it (one process)."""
     import subprocess
     import sys
 
     code = ("import sys; import hpd_rearrange.algos, hpd_rearrange.policy, hpd_rearrange.algos.sac; "
             "bad = sorted(m for m in sys.modules if m.startswith('hpd_rearrange.envs')); "
-            "assert not bad, bad")
+            "assert not bad, bad; import hpd_rearrange.train, hpd_rearrange.mapmm.evaluate; "
+            "assert 'torchvision' not in sys.modules, 'torchvision imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -121,13 +121,3 @@ def test_std_param_mode_is_per_task_and_bad_choices_are_errors():
     with pytest.raises(ValueError, match="no depth images"):
         RecurrentActorCritic(PolicyConfig(encoder="resnet"), obs_space(), 10, 5)
 
-
-def test_torchvision_is_imported_only_when_a_depth_encoder_is_built():
-    """torchvision's import costs seconds at every process start; state and map-based runs (and the
-    queue's many training and scoring processes) never build the ResNet encoder."""
-    import subprocess
-    import sys
-
-    code = ("import sys; import hpd_rearrange.train, hpd_rearrange.policy, hpd_rearrange.algos.sac, "
-            "hpd_rearrange.mapmm.evaluate; assert 'torchvision' not in sys.modules, 'torchvision imported'")
-    subprocess.run([sys.executable, "-c", code], check=True)

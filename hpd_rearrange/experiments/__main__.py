@@ -102,11 +102,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {out / 'TABLE.md'}, {out / 'table.json'} and {out / 'curves.png'}")
             return 0
         if args.cmd == "report":
-            from .report import write_report
+            from .report import REPORT_COMMAND, write_report
 
             out = Path(args.out) if args.out else results.parent
             notes_file = out / "table_notes.md"
-            command = "python -m hpd_rearrange.experiments report" + (
+            command = REPORT_COMMAND + (
                 f" --seeds {args.seeds}" if args.seeds != 3 else "") + (
                 f" --results {args.results}" if args.results else "") + (f" --out {args.out}" if args.out else "")
             curves = out / "curves.png"

@@ -40,6 +40,7 @@ PAPER_TAB4 = {
     "all sub-skills": (8.78, 1.27, 57, 42),
 }
 SEEDS_PER_CELL = 3
+REPORT_COMMAND = "python -m hpd_rearrange.experiments report"  # TABLES.md names how to regenerate it
 IK_WINDOW = 50  # log points the IK-failure curves are averaged over
 
 
@@ -226,7 +227,7 @@ def claims(t: dict) -> list[str]:
     return lines
 
 
-def markdown(t: dict, notes: str = "", command: str = "python -m hpd_rearrange.experiments report") -> str:
+def markdown(t: dict, notes: str = "", command: str = REPORT_COMMAND) -> str:
     lines = ["# Map-based system: Tables I, II and IV", "",
              "Ours: Fetch in our kinematic map-based system (`hpd_rearrange/mapmm`), 100 episodes of the pinned "
              "evaluation set per task, deterministic actions, mean ± std over training seeds (a row with fewer than "
@@ -317,7 +318,7 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
 
 
 def write_report(results: Path, out: Path, seeds: list[int], notes: str = "",
-                 command: str = "python -m hpd_rearrange.experiments report") -> dict:
+                 command: str = REPORT_COMMAND) -> dict:
     t = build(results, seeds)
     atomic_write_text(out / "TABLES.md", markdown(t, notes, command))
     plain = {tab: {row: {task: c for task, c in cells.items()} for row, cells in rows.items()}
