@@ -411,6 +411,49 @@ def test_state_report_means_over_seeds(tmp_path):
         build(tmp_path, [0])
 
 
+def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_path, capsys):
+    from hpd_rearrange.experiments.__main__ import main
+    from hpd_rearrange.experiments.plan import tab2_run
+    from hpd_rearrange.experiments.segment_report import build as trajectory
+    from hpd_rearrange.experiments.segment_report import markdown as trajectory_md
+
+    seg = tmp_path / "segments"
+    prior = tab1_run("ssd", "task1", 0).name
+    spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
+    _fake_result(seg / "step0", prior, "task1", 68, 0)
+    _fake_result(seg / "step0", prior, "task2", 0, 0)
+    for n, (a, b) in ((96000, (70, 5)), (160000, (66, 9))):
+        _fake_result(seg / f"step{n}", spd, "task1", a, 0)
+        _fake_result(seg / f"step{n}", spd, "task2", b, 0)
+    _fake_result(seg / "step96000", rl, "task1", 3, 0)  # scored at one step, on one task only
+    (seg / "stepx").mkdir()  # not a segment folder: ignored
+    t = trajectory(seg, [0, 1, 2])
+    assert set(t) == {"N²M² + SSD (Task 1) + SPD (Task 2)", "N²M² + SSD (Task 1) + RL (Task 2)"}
+    row = t["N²M² + SSD (Task 1) + SPD (Task 2)"]
+    assert row["prior"] == [prior, tab1_run("ssd", "task1", 1).name, tab1_run("ssd", "task1", 2).name]
+    assert {n: c["summary"]["TCR"]["mean"] for n, c in row["points"]["task1"].items()} == {0: 68, 96000: 70,
+                                                                                          160000: 66}
+    assert t["N²M² + SSD (Task 1) + RL (Task 2)"]["points"]["task2"] == {0: row["points"]["task2"][0]}
+    md = trajectory_md(t)
+    assert "| Fine-tune | prior (0) | 96k | 160k | paper, 1e6 |" in md
+    assert "| N²M² + SSD (Task 1) + SPD (Task 2) | 68 / 68 | 70 / 70 | 66 / 66 | 85 / 78 |" in md  # on Task 1
+    assert "| N²M² + SSD (Task 1) + SPD (Task 2) | 0 / 0 | 5 / 5 | 9 / 9 | 37 / 30 |" in md  # on Task 2
+    assert "| N²M² + SSD (Task 1) + RL (Task 2) | 68 / 68 | 3 / 3 | – | 44 / 31 |" in md
+    assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
+    assert (seg / "trajectory.png").stat().st_size > 1000
+    doc = json.loads((seg / "trajectory.json").read_text())
+    assert doc["N²M² + SSD (Task 1) + SPD (Task 2)"]["points"]["task1"]["160000"]["seeds"] == 1
+    assert "Seeds per point: 1 (the protocol has 3)" in (seg / "TRAJECTORY.md").read_text()
+    # a folder with priors only, or no folder, is an error naming it
+    only_prior = tmp_path / "only_prior"
+    _fake_result(only_prior / "step0", prior, "task1", 68, 0)
+    capsys.readouterr()
+    assert main(["report", "segments", "--results", str(only_prior)]) == 2
+    assert f"{only_prior}: no Table II fine-tune is scored" in capsys.readouterr().err
+    assert main(["report", "segments", "--results", str(tmp_path / "missing")]) == 2
+    assert "missing: no such segments folder" in capsys.readouterr().err
+
+
 def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
     results = tmp_path / "results"
     cfg = {"sac": {"updates_per_step": 8.0, "lr": 1e-4}, "mapmm": {"seed": 0}, "log": {"run_dir": "a"}}

@@ -1,4 +1,4 @@
-"""python -m hpd_rearrange.experiments {run,report,list}
+"""python -m hpd_rearrange.experiments {run,report,list,progress}
 
   run {tab1,tab2,tab4,all,ssd_state} [--seeds 3] [--parallel 1] [--resume] [--root runs/experiments]
       [--only RUN [RUN ...]] [--stop-at STEPS [--segments DIR]]
@@ -14,9 +14,12 @@
       stops with a checkpoint at STEPS env steps and that checkpoint is scored into DIR/<run>/
       (default: eval/mapmm/segments/step<STEPS>; `report --results DIR --out DIR` makes its
       tables); the same command without --stop-at, or with a later step, goes on from there.
-  report [mapmm|ssd_state] [--seeds 3] [--out DIR]
+  report [mapmm|segments|ssd_state] [--seeds 3] [--out DIR]
       mapmm (the default): TABLES.md, tables.json and curves.png from the stored results, into
       eval/mapmm; eval/mapmm/table_notes.md, if present, becomes the Notes section.
+      segments: Table II's fine-tunes at every scored segment (eval/mapmm/segments/step<N>/, step0/:
+      the priors before fine-tuning): TRAJECTORY.md, trajectory.json and trajectory.png, into
+      eval/mapmm/segments (segment_report.py).
       ssd_state: TABLE.md, table.json and curves.png into eval/experiments/ssd_state (its
       notes.md, if present, becomes the Notes section).
   list {tab1,tab2,tab4,all,ssd_state} [--seeds 3]
@@ -39,6 +42,8 @@ from .plan import STATE_METHODS, TAB1_METHODS, TABLES, plan, select
 
 
 def _results_root(table: str) -> Path:
+    if table == "segments":
+        return data_root() / "eval" / "mapmm" / "segments"
     if table == "ssd_state":
         return data_root() / "eval" / "experiments" / "ssd_state" / "results"
     return data_root() / "eval" / "mapmm" / "results"
@@ -74,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="stop each training at STEPS env steps and score that checkpoint (a segment)")
     r.add_argument("--segments", default=None, help="where segment scores go (default: eval/mapmm/segments/step<STEPS>)")
     rep = sub.add_parser("report")
-    rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "ssd_state"))
+    rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "segments", "ssd_state"))
     rep.add_argument("--seeds", type=positive_int, default=3)
     rep.add_argument("--out", default=None, help="default: eval/mapmm")
     rep.add_argument("--results", default=None)
@@ -100,6 +105,13 @@ def main(argv: list[str] | None = None) -> int:
             notes_file = out / "notes.md"
             write_state_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "")
             print(f"wrote {out / 'TABLE.md'}, {out / 'table.json'} and {out / 'curves.png'}")
+            return 0
+        if args.cmd == "report" and args.table == "segments":
+            from .segment_report import write_segment_report
+
+            out = Path(args.out) if args.out else results
+            write_segment_report(results, out, seeds)
+            print(f"wrote {out / 'TRAJECTORY.md'}, {out / 'trajectory.json'} and {out / 'trajectory.png'}")
             return 0
         if args.cmd == "report":
             from .report import REPORT_COMMAND, write_report

@@ -1,0 +1,148 @@
+"""`python -m hpd_rearrange.experiments report segments`: Table II's fine-tunes across their segments.
+
+Table II's question is what fine-tuning on a new task does to the task the prior was trained on, and
+that is a curve, not one number: the same checkpoints scored at several steps show when RL
+fine-tuning forgets and whether SPD keeps the original task while it learns the new one.
+
+Reads `<segments>/step<N>/<run>/<task>.json` for every segment N (written by `run --stop-at N`) and,
+as step 0 of each fine-tune, its prior scored before any fine-tuning:
+`<segments>/step0/<prior>/<task>.json` (`mapmm eval` of the prior's policy on both tasks). Runs of
+one row are pooled over seeds with the same checks as the tables (`report.cell`). Writes
+`<out>/TRAJECTORY.md` (TCR / PSR per row and step, one table per evaluation task, beside the
+paper's 1e6-step numbers), `<out>/trajectory.json` (all four metrics, the runs and seeds per point)
+and `<out>/trajectory.png` (TCR and PSR against env steps, one panel per evaluation task).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from ..io_utils import atomic_write_text, save_figure
+from .plan import FINETUNE, OTHER, TASKS, tab1_run, tab2_run
+from .report import PAPER_TAB2, SEEDS_PER_CELL, cell, task_label
+
+COMMAND = "python -m hpd_rearrange.experiments report segments"
+STEP_DIR = re.compile(r"step(\d+)")
+
+
+def segment_steps(segments: Path) -> list[int]:
+    """The N of every `step<N>/` folder under `segments`, ascending."""
+    if not segments.is_dir():
+        raise ValueError(f"{segments}: no such segments folder (`run --stop-at N` writes step<N>/ there)")
+    return sorted(int(m.group(1)) for p in segments.iterdir() if p.is_dir() and (m := STEP_DIR.fullmatch(p.name)))
+
+
+def row_label(method: str, source: str) -> str:
+    return f"N²M² + SSD ({task_label(source)}) + {FINETUNE[method]} ({task_label(OTHER[source])})"
+
+
+def _point(c: dict) -> dict:
+    keep = ("summary", "runs", "seeds", "by_seed", "config_sha256")
+    return {k: c[k] for k in keep}
+
+
+def build(segments: Path, seeds: list[int]) -> dict:
+    """{row label: {"prior": prior run names, "points": {task: {step: pooled cell}}}} for every
+    Table II row with at least one scored point; step 0 is the prior's own score."""
+    steps = segment_steps(segments)
+    out: dict = {}
+    for source in TASKS:
+        priors = [tab1_run("ssd", source, s) for s in seeds]
+        for method in FINETUNE:
+            runs = [tab2_run(method, source, s) for s in seeds]
+            points: dict = {t: {} for t in TASKS}
+            for n in steps:
+                specs = priors if n == 0 else runs
+                for task in TASKS:
+                    c = cell(segments / f"step{n}", specs, task)
+                    if c is not None:
+                        points[task][n] = _point(c)
+            if any(n > 0 for per in points.values() for n in per):  # a prior alone is no trajectory
+                out[row_label(method, source)] = {"prior": [r.name for r in priors], "points": points}
+    return out
+
+
+def _fmt(c: dict | None) -> str:
+    if c is None:
+        return "–"
+    s = c["summary"]
+    if c["seeds"] > 1:
+        return f"{s['TCR']['mean']:.0f} ± {s['TCR']['std']:.0f} / {s['PSR']['mean']:.0f} ± {s['PSR']['std']:.0f}"
+    return f"{s['TCR']['mean']:.0f} / {s['PSR']['mean']:.0f}"
+
+
+def _kstep(n: int) -> str:
+    return "prior (0)" if n == 0 else f"{n // 1000}k"
+
+
+def markdown(t: dict) -> str:
+    steps = sorted({n for row in t.values() for per in row["points"].values() for n in per})
+    seeds = sorted({c["seeds"] for row in t.values() for per in row["points"].values() for c in per.values()})
+    lines = ["# Map-based system: Table II's fine-tunes across their segments", "",
+             "TCR / PSR (%) of each fine-tune on the pinned evaluation sets (100 episodes per task, deterministic "
+             "actions) at the env steps it was scored at; `prior (0)` is the N²M²+SSD policy it starts from, before "
+             "any fine-tuning. Mid-training numbers of runs whose budget is 1e6 steps; the paper's column is its "
+             f"1e6-step result (Husky + UR5 in Gazebo, for reference). Seeds per point: "
+             f"{'/'.join(map(str, seeds)) or '–'} (the protocol has {SEEDS_PER_CELL}). Regenerate with `{COMMAND}`.",
+             ""]
+    for task in TASKS:
+        lines += [f"## Scored on {task_label(task)}", "",
+                  "| Fine-tune | " + " | ".join(_kstep(n) for n in steps) + " | paper, 1e6 |",
+                  "|---|" + "---|" * (len(steps) + 1)]
+        for label, row in t.items():
+            paper = PAPER_TAB2.get(label, {}).get(task)
+            ptxt = "–" if paper is None else f"{paper[2]:.0f} / {paper[3]:.0f}"
+            lines.append(f"| {label} | " + " | ".join(_fmt(row["points"][task].get(n)) for n in steps)
+                         + f" | {ptxt} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot(t: dict, path: Path) -> bool:
+    """TCR (solid) and PSR (dashed) against env steps per evaluation task; the paper's 1e6-step TCR
+    as a dotted line in the row's colour. False if there is nothing to draw."""
+    if not t:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(5.6 * len(TASKS), 4.2), squeeze=False)
+    for j, task in enumerate(TASKS):
+        ax = axes[0][j]
+        for i, (label, row) in enumerate(t.items()):
+            per = row["points"][task]
+            xs = sorted(per)
+            if not xs:
+                continue
+            colour = f"C{i}"
+            tcr = [per[n]["summary"]["TCR"]["mean"] for n in xs]
+            psr = [per[n]["summary"]["PSR"]["mean"] for n in xs]
+            ax.plot(xs, tcr, "o-", color=colour, label=label)
+            ax.plot(xs, psr, "s--", color=colour, alpha=0.6, markersize=4)
+            paper = PAPER_TAB2.get(label, {}).get(task)
+            if paper is not None:
+                ax.axhline(paper[2], color=colour, linestyle=":", linewidth=1)
+        ax.set_title(f"scored on {task_label(task)} (solid TCR, dashed PSR; dotted: paper at 1e6)", fontsize=9)
+        ax.set_xlabel("fine-tuning env steps (0: the prior)")
+        ax.set_ylabel("%")
+        ax.set_ylim(-2, 102)
+        ax.legend(fontsize=7, loc="best")
+    save_figure(fig, path, dpi=100)
+    return True
+
+
+def write_segment_report(segments: Path, out: Path, seeds: list[int]) -> dict:
+    t = build(segments, seeds)
+    if not t:
+        raise ValueError(f"{segments}: no Table II fine-tune is scored in any step<N>/ folder (seeds {seeds})")
+    atomic_write_text(out / "TRAJECTORY.md", markdown(t))
+    plain = {label: {"prior": row["prior"],
+                     "points": {task: {str(n): c for n, c in per.items()} for task, per in row["points"].items()}}
+             for label, row in t.items()}
+    atomic_write_text(out / "trajectory.json", json.dumps(plain, indent=1) + "\n")
+    plot(t, out / "trajectory.png")
+    return t
