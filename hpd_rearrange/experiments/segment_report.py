@@ -109,6 +109,7 @@ def plot(t: dict, path: Path) -> bool:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     fig, axes = plt.subplots(1, len(TASKS), figsize=(5.6 * len(TASKS), 4.2), squeeze=False)
     for j, task in enumerate(TASKS):
@@ -127,6 +128,7 @@ def plot(t: dict, path: Path) -> bool:
             if paper is not None:
                 ax.axhline(paper[2], color=colour, linestyle=":", linewidth=1)
         ax.set_title(f"scored on {task_label(task)} (solid TCR, dashed PSR; dotted: paper at 1e6)", fontsize=9)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         ax.set_xlabel("fine-tuning env steps (0: the prior)")
         ax.set_ylabel("%")
         ax.set_ylim(-2, 102)
