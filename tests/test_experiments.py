@@ -439,6 +439,12 @@ def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_p
     assert "| N²M² + SSD (Task 1) + SPD (Task 2) | 68 / 68 | 70 / 70 | 66 / 66 | 85 / 78 |" in md  # on Task 1
     assert "| N²M² + SSD (Task 1) + SPD (Task 2) | 0 / 0 | 5 / 5 | 9 / 9 | 37 / 30 |" in md  # on Task 2
     assert "| N²M² + SSD (Task 1) + RL (Task 2) | 68 / 68 | 3 / 3 | – | 44 / 31 |" in md
+    # the claim only at steps where the prior, SPD and RL are all scored on the original task
+    assert ("- SPD keeps Task 1's TCR within 5 points of the prior (68) while RL fine-tuning loses ≥ 10: "
+            "96k **yes** (SPD 70, RL 3).") in md
+    _fake_result(seg / "step160000", rl, "task1", 60, 0)  # RL keeps Task 1 too: the claim fails there
+    assert "96k **yes** (SPD 70, RL 3); 160k **no** (SPD 66, RL 60)." in trajectory_md(trajectory(seg, [0]))
+    (seg / "step160000" / rl / "task1.json").unlink()
     assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
     assert (seg / "trajectory.png").stat().st_size > 1000
     doc = json.loads((seg / "trajectory.json").read_text())

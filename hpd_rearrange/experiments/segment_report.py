@@ -9,7 +9,8 @@ as step 0 of each fine-tune, its prior scored before any fine-tuning:
 `<segments>/step0/<prior>/<task>.json` (`mapmm eval` of the prior's policy on both tasks). Runs of
 one row are pooled over seeds with the same checks as the tables (`report.cell`). Writes
 `<out>/TRAJECTORY.md` (TCR / PSR per row and step, one table per evaluation task, beside the
-paper's 1e6-step numbers), `<out>/trajectory.json` (all four metrics, the runs and seeds per point)
+paper's 1e6-step numbers; then the paper's forgetting claim answered at each step against the
+prior's own score), `<out>/trajectory.json` (all four metrics, the runs and seeds per point)
 and `<out>/trajectory.png` (TCR and PSR against env steps, one panel per evaluation task).
 """
 
@@ -77,6 +78,31 @@ def _kstep(n: int) -> str:
     return "prior (0)" if n == 0 else f"{n // 1000}k"
 
 
+def claim(t: dict, source: str) -> str | None:
+    """Table II's claim on the source task, answered at every step where the prior (step 0), SPD and
+    RL fine-tuning are all scored on it: SPD within 5 TCR points of the prior, RL ≥ 10 below it.
+    None when no step has all three."""
+    rows = {m: t.get(row_label(m, source)) for m in ("spd", "rl")}
+    if not all(rows.values()):
+        return None
+    spd, rl = (rows[m]["points"][source] for m in ("spd", "rl"))
+    if 0 not in spd:
+        return None
+
+    def tcr(c: dict) -> float:
+        return c["summary"]["TCR"]["mean"]
+
+    prior = tcr(spd[0])
+    parts = []
+    for n in sorted(set(spd) & set(rl) - {0}):
+        ok = prior - tcr(spd[n]) <= 5 and prior - tcr(rl[n]) >= 10
+        parts.append(f"{_kstep(n)} {'**yes**' if ok else '**no**'} (SPD {tcr(spd[n]):.0f}, RL {tcr(rl[n]):.0f})")
+    if not parts:
+        return None
+    return (f"- SPD keeps {task_label(source)}'s TCR within 5 points of the prior ({prior:.0f}) while RL fine-tuning "
+            f"loses ≥ 10: " + "; ".join(parts) + ".")
+
+
 def markdown(t: dict) -> str:
     steps = sorted({n for row in t.values() for per in row["points"].values() for n in per})
     seeds = sorted({c["seeds"] for row in t.values() for per in row["points"].values() for c in per.values()})
@@ -97,6 +123,11 @@ def markdown(t: dict) -> str:
             lines.append(f"| {label} | " + " | ".join(_fmt(row["points"][task].get(n)) for n in steps)
                          + f" | {ptxt} |")
         lines.append("")
+    verdicts = [c for source in TASKS if (c := claim(t, source))]
+    if verdicts:
+        lines += ["## The paper's forgetting claim, step by step", "",
+                  "Against the prior's own score (step 0), the policy each fine-tune starts from; seed counts "
+                  "as above. Mid-training answers, not the table's.", "", *verdicts, ""]
     return "\n".join(lines)
 
 
