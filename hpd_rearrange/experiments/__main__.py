@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("report")
     rep.add_argument("table", nargs="?", default="mapmm", choices=("mapmm", "segments", "ssd_state"))
     rep.add_argument("--seeds", type=positive_int, default=3)
-    rep.add_argument("--out", default=None, help="default: eval/mapmm")
+    rep.add_argument("--out", default=None, help="default: eval/mapmm (segments: the segments folder)")
     rep.add_argument("--results", default=None)
     ls = sub.add_parser("list")
     ls.add_argument("table", choices=TABLES)
