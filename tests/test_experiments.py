@@ -281,6 +281,94 @@ sys.exit(Queue(runs, Paths(Path(sys.argv[1]), Path(sys.argv[2])), {{}}, eval_num
     assert "--resume" in cmd and str(ckpt) in cmd
 
 
+def _fake_trainings(monkeypatch, seconds: dict[str, float]) -> None:
+    """Trainings that write a finished summary and checkpoint after `seconds[run]`: the queue's
+    scheduling without the learner."""
+    from hpd_rearrange.experiments import queue
+
+    def command(paths, run, python=sys.executable, stop_at=None):
+        code = (f"import json, pathlib, time; time.sleep({seconds[run.name]}); d = pathlib.Path({str(paths.run_dir(run))!r}); "
+                "(d / 'checkpoints').mkdir(parents=True, exist_ok=True); (d / 'checkpoints' / 'last.pt').write_bytes(b'x'); "
+                "(d / 'summary.json').write_text(json.dumps({'steps': 8, 'total_steps': 8}))")
+        return [python, "-c", code]
+
+    monkeypatch.setattr(queue, "train_command", command)
+
+
+def _write_scores(paths, run):
+    for task in run.eval_tasks:
+        paths.result(run, task).parent.mkdir(parents=True, exist_ok=True)
+        paths.result(run, task).write_text("{}")
+    paths.curve(run).write_text("{}")
+
+
+def test_a_run_being_scored_holds_a_slot_but_not_the_queue(tmp_path, monkeypatch):
+    """With two slots, a run's scoring runs beside the other's training, and the other's scoring
+    starts the moment its training ends (the queue used to score in its own loop, so the second
+    run's scoring waited for the first's to end). SIGTERM stops a scoring's process with the queue,
+    which exits 143 without records and frees the lock; the next queue scores the run."""
+    import threading
+
+    from hpd_rearrange.experiments import queue
+
+    fast = RunSpec("fast_s0", "mapmm_task1_ssd", (), 0, ("task1",))
+    slow = RunSpec("slow_s0", "mapmm_task1_ssd", (), 0, ("task1", "task2"))
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    _fake_trainings(monkeypatch, {"fast_s0": 0.0, "slow_s0": 1.0})
+    slow_scoring = threading.Event()
+    seen = {}
+
+    def evaluate(paths, run, label, num=None, max_steps=None, started=None):
+        if run.name == "fast_s0":  # still scoring when the slow run's training ends and it is scored
+            seen["slow scored during fast's scoring"] = slow_scoring.wait(timeout=30)
+        else:
+            slow_scoring.set()
+        _write_scores(paths, run)
+
+    monkeypatch.setattr(queue, "evaluate", evaluate)
+    log = tmp_path / "queue.log"
+    with log.open("w") as f:
+        assert Queue([fast, slow], paths, {}, parallel=2, log=f).run() == 0
+    assert seen == {"slow scored during fast's scoring": True}, log.read_text()
+    assert all(queue.evaluated(paths, r) and trained(paths, r) for r in (fast, slow))
+
+    # a scoring stopped with the queue: its process is ended, nothing is recorded, the lock is freed
+    late = RunSpec("late_s0", "mapmm_task1_ssd", (), 0, ("task1",))
+    procs = []
+
+    def evaluate_slowly(paths, run, label, num=None, max_steps=None, started=None):
+        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+        procs.append(proc)
+        started(proc)
+        if proc.wait() != 0:
+            raise RuntimeError(f"evaluation of {run.name} failed (exit {proc.returncode})")
+        _write_scores(paths, run)
+
+    def stop_when_scoring():
+        deadline = time.time() + 60
+        while not procs and time.time() < deadline:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)  # the queue's handler, installed while it runs
+
+    monkeypatch.setattr(queue, "evaluate", evaluate_slowly)
+    (paths.run_dir(late) / "checkpoints").mkdir(parents=True)
+    paths.checkpoint(late).write_bytes(b"x")
+    (paths.run_dir(late) / "summary.json").write_text(json.dumps({"steps": 8, "total_steps": 8}))
+    stopper = threading.Thread(target=stop_when_scoring)
+    stopper.start()
+    t0 = time.time()
+    with log.open("w") as f:
+        assert Queue([late], paths, {}, parallel=2, log=f).run() == 128 + signal.SIGTERM
+    stopper.join()
+    assert time.time() - t0 < 60 and procs[0].returncode == -signal.SIGTERM
+    assert "stopped by signal 15" in log.read_text() and not queue.evaluated(paths, late)
+    fd = lock_run(paths, late)
+    assert fd is not None
+    os.close(fd)
+    monkeypatch.setattr(queue, "evaluate", evaluate)
+    assert Queue([late], paths, {}, log=open(os.devnull, "w")).run() == 0 and queue.evaluated(paths, late)
+
+
 def _fake_result(results, name, task, tcr, ik, seeds_step=100, config=None):
     recs = [{"episode_id": f"e{k}", "ik_failures": ik, "base_collisions": 0, "completed": k < tcr,
              "length": 10, "return": 0.0} for k in range(100)]

@@ -69,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run")
     r.add_argument("table", choices=TABLES)
     r.add_argument("--seeds", type=positive_int, default=3)
-    r.add_argument("--parallel", type=positive_int, default=1)
+    r.add_argument("--parallel", type=positive_int, default=1,
+                   help="jobs at once: trainings and scorings of trained runs (one per core)")
     r.add_argument("--resume", action="store_true", help="(the default) continue stopped runs")
     r.add_argument("--root", default="runs/experiments")
     r.add_argument("--results", default=None, help="default: eval/mapmm/results")

@@ -16,13 +16,16 @@ its fine-tunes start from its checkpoint where that is here, else from the polic
 prior with neither (one finished before policy files were kept) is trained again (same config
 and seed), its new checkpoint scored beside the kept results into <results>/<run>/reproduction.json
 (the kept records are not overwritten).
-Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` runs
-train at once, each as its own process with one torch thread. A run being trained or scored holds
+Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` jobs run
+at once — a training (its own process with one torch thread) or a scoring (its `eval` processes,
+watched from a thread), so a run being scored neither stalls the others' trainings nor keeps a
+free slot from the next run. A run being trained or scored holds
 an exclusive lock on <root>/<run>/queue.lock (inherited by its training process, so it outlives a
 killed queue): a second queue over the same runs skips it, and the runs that need it as a prior,
 and says so, instead of training it twice into one folder. SIGINT / SIGTERM are passed to the
-running trainings, which write a final checkpoint; the queue then stops (exit 130 / 143), and the
-next `run` continues where it stopped. SIGUSR1 is passed on too: each training writes a checkpoint
+running trainings, which write a final checkpoint, and to the scorings, which stop (their records
+are written only once complete, so a stopped scoring is done again); the queue then stops (exit
+130 / 143), and the next `run` continues where it stopped. SIGUSR1 is passed on too: each training writes a checkpoint
 and goes on (before a machine may be paused or lost).
 
 Segments (`stop_at`, the CLI's `--stop-at N`): where a run's budget does not fit one session of
@@ -43,6 +46,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -190,17 +195,20 @@ def write_progress(paths: Paths, runs: list[RunSpec], out: Path) -> list[str]:
 
 
 def evaluate(paths: Paths, run: RunSpec, label: str, python: str = sys.executable, num: int | None = None,
-             max_steps: int | None = None) -> None:
+             max_steps: int | None = None, started: Callable[[subprocess.Popen], None] | None = None) -> None:
     """Score the run's last checkpoint on each evaluation task (all episodes, or the first `num`;
-    `max_steps` shortens a benchmark episode: tests)."""
+    `max_steps` shortens a benchmark episode: tests). `started` is given each evaluation process
+    (the queue stops them with itself)."""
     out = paths.results / run.name
     for task in run.eval_tasks:
         if paths.result(run, task).is_file():
             continue
         cmd = _eval_command(paths, run, task, label, python, num, max_steps)
-        r = subprocess.run(cmd, stdout=subprocess.DEVNULL)
-        if r.returncode != 0:
-            raise RuntimeError(f"evaluation of {run.name} on {task} failed (exit {r.returncode}): {' '.join(cmd)}")
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+        if started is not None:
+            started(proc)
+        if proc.wait() != 0:
+            raise RuntimeError(f"evaluation of {run.name} on {task} failed (exit {proc.returncode}): {' '.join(cmd)}")
         if run.system == "bench":
             folder = _bench_eval_dir(paths, run, task)
             (folder / "results.json").replace(paths.result(run, task))
@@ -265,7 +273,10 @@ class Queue:
     stop_at: int | None = None  # segments: stop each training at this env step and score it there
     segments: Path | None = None  # where segment scores go (needed with stop_at)
     log: object = sys.stderr
-    _procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    _procs: dict[str, subprocess.Popen] = field(default_factory=dict)  # trainings
+    _scoring: dict[str, Future] = field(default_factory=dict)  # scorings, each in a thread of _pool
+    _evals: set[subprocess.Popen] = field(default_factory=set)  # their evaluation processes
+    _pool: ThreadPoolExecutor | None = None
     _locks: dict[str, int] = field(default_factory=dict)
     _stop: int | None = None
     _retrained: set[str] = field(default_factory=set)  # evaluated runs trained again for their checkpoint
@@ -281,7 +292,7 @@ class Queue:
 
     def _handler(self, signum, frame) -> None:
         self._stop = signum
-        for p in self._procs.values():
+        for p in [*self._procs.values(), *list(self._evals)]:  # a scoring thread may add one meanwhile
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
 
@@ -293,9 +304,11 @@ class Queue:
     def run(self) -> int:
         old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
         old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, self._forward_checkpoint)
+        self._pool = ThreadPoolExecutor(max_workers=self.parallel, thread_name_prefix="scoring")
         try:
             return self._loop()
         finally:
+            self._pool.shutdown(wait=True)
             for name in list(self._locks):
                 self._release(name)
             for s, h in old.items():
@@ -304,6 +317,42 @@ class Queue:
     def _needed_as_prior(self, run: RunSpec) -> bool:
         """Whether a run of the plan that is not evaluated yet fine-tunes from `run`'s checkpoint."""
         return any(r.prior == run.name and not evaluated(self.paths, r) for r in self.runs)
+
+    def _jobs(self) -> int:
+        return len(self._procs) + len(self._scoring)
+
+    def _score_later(self, run: RunSpec, segment: bool) -> None:
+        """Score a trained run (or one at the segment's end) in a thread; it keeps its lock and a
+        slot until `_collect_scorings` sees it done."""
+        def job() -> str:
+            if segment:
+                self._score_segment(run)
+                return "stopped"
+            self._evaluate(run)
+            self._keep_policy(run)
+            return "done"
+
+        self._scoring[run.name] = self._pool.submit(job)
+
+    def _collect_scorings(self, done: set[str], stopped: set[str], failed: set[str]) -> None:
+        for name, future in list(self._scoring.items()):
+            if not future.done():
+                continue
+            del self._scoring[name]
+            self._release(name)
+            try:
+                outcome = future.result()
+            except RuntimeError as e:  # an evaluation process that failed (or was stopped with the queue)
+                if self._stop is None:
+                    failed.add(name)
+                    self._say(f"{name}: {e}")
+                continue
+            (stopped if outcome == "stopped" else done).add(name)
+
+    def _watch(self, proc: subprocess.Popen) -> None:
+        self._evals.add(proc)
+        if self._stop is not None and proc.poll() is None:  # started just as the queue was stopped
+            proc.send_signal(signal.SIGTERM)
 
     def _release(self, name: str) -> None:
         fd = self._locks.pop(name, None)
@@ -341,12 +390,15 @@ class Queue:
         busy: set[str] = set()  # held by another queue (and the runs that need them as priors)
         stopped: set[str] = set()  # trained to the segment's end (stop_at), short of their budget
         waiting: set[str] = set()  # their prior is one of those
-        while pending or self._procs:
+        while pending or self._procs or self._scoring:
             if self._stop is not None:
                 for p in self._procs.values():
                     p.wait()
+                for future in self._scoring.values():
+                    future.exception()  # waits; a stopped scoring ends with an error, redone next time
                 self._say(f"stopped by signal {self._stop}; run the same command to continue")
                 return 128 + int(self._stop)
+            self._collect_scorings(done, stopped, failed)
             for name, p in list(self._procs.items()):
                 if p.poll() is None:
                     continue
@@ -355,19 +407,14 @@ class Queue:
                 if self._stop is not None:
                     continue
                 if p.returncode == 0 and self._stopped_here(run):
-                    self._score_segment(run)
-                    self._release(name)
-                    stopped.add(name)
+                    self._score_later(run, segment=True)
                     continue
                 if p.returncode != 0 or not trained(self.paths, run):
                     failed.add(name)
                     self._release(name)
                     self._say(f"{name}: training exited {p.returncode}; see {self.paths.run_dir(run)}/train.log")
                     continue
-                self._evaluate(run)
-                self._keep_policy(run)
-                self._release(name)
-                done.add(name)
+                self._score_later(run, segment=False)
             for run in list(pending):
                 if run.prior in stopped:  # its prior is short of its budget: a later queue goes on
                     pending.remove(run)
@@ -377,7 +424,7 @@ class Queue:
                     pending.remove(run)
                     (failed if run.prior in failed else busy).add(run.name)
                     continue
-                if len(self._procs) >= self.parallel or self._stop is not None:
+                if self._jobs() >= self.parallel or self._stop is not None:
                     continue
                 # A prior in the plan is in `done` once trained (and scored); it is listed before its
                 # dependants, so this pass has already moved it along if it could be.
@@ -392,18 +439,13 @@ class Queue:
                     continue
                 self._locks[run.name] = fd
                 if trained(self.paths, run):
-                    self._evaluate(run)
-                    self._keep_policy(run)
-                    self._release(run.name)
-                    done.add(run.name)
+                    self._score_later(run, segment=False)
                 elif self.stop_at is not None and checkpoint_step(self.paths, run) >= self.stop_at:
-                    self._score_segment(run)  # already at the segment's end (an earlier queue)
-                    self._release(run.name)
-                    stopped.add(run.name)
+                    self._score_later(run, segment=True)  # already at the segment's end (an earlier queue)
                 else:
                     self._start(run)
-            if self._procs:
-                time.sleep(2.0)
+            if self._procs or self._scoring:
+                time.sleep(0.5 if self._scoring else 2.0)
         if stopped:
             self._say(f"stopped at step {self.stop_at} and scored in {self.segments}: {', '.join(sorted(stopped))}; "
                       "run the same command without --stop-at (or with a later step) to continue")
@@ -432,7 +474,8 @@ class Queue:
             return
         self._say(f"{run.name}: at the segment's end (step {self.stop_at} or past it); evaluating on "
                   f"{', '.join(run.eval_tasks)} into {self.segments / run.name} (the records give the step)")
-        evaluate(seg, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
+        evaluate(seg, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps,
+                 started=self._watch)
 
     def _start(self, run: RunSpec) -> None:
         cmd = train_command(self.paths, run, stop_at=self.stop_at)
@@ -462,7 +505,7 @@ class Queue:
             return
         self._say(f"{run.name}: evaluating on {', '.join(run.eval_tasks)}")
         evaluate(self.paths, run, self.labels.get(run.name, run.name), num=self.eval_num,
-                 max_steps=self.eval_max_steps)
+                 max_steps=self.eval_max_steps, started=self._watch)
 
     def _check_reproduction(self, run: RunSpec) -> None:
         """A run trained again for its checkpoint (its results were kept): score the new checkpoint
@@ -471,7 +514,8 @@ class Queue:
         the one in the tables is seen, not assumed away."""
         again = Paths(self.paths.root, self.paths.run_dir(run) / "reproduction")
         self._say(f"{run.name}: scoring the retrained checkpoint beside its kept results")
-        evaluate(again, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps)
+        evaluate(again, run, self.labels.get(run.name, run.name), num=self.eval_num, max_steps=self.eval_max_steps,
+                 started=self._watch)
         report = {}
         for task in run.eval_tasks:
             kept, new = (_run_metrics(p.result(run, task)) for p in (self.paths, again))
