@@ -348,7 +348,8 @@ def test_a_run_being_scored_holds_a_slot_but_not_the_queue(tmp_path, monkeypatch
         deadline = time.time() + 60
         while not procs and time.time() < deadline:
             time.sleep(0.05)
-        os.kill(os.getpid(), signal.SIGTERM)  # the queue's handler, installed while it runs
+        if procs:  # scoring, so the queue's handler is installed (it is only while the queue runs)
+            os.kill(os.getpid(), signal.SIGTERM)
 
     monkeypatch.setattr(queue, "evaluate", evaluate_slowly)
     (paths.run_dir(late) / "checkpoints").mkdir(parents=True)
