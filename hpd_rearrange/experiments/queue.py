@@ -292,7 +292,7 @@ class Queue:
 
     def _handler(self, signum, frame) -> None:
         self._stop = signum
-        for p in [*self._procs.values(), *list(self._evals)]:  # a scoring thread may add one meanwhile
+        for p in [*self._procs.values(), *self._evals]:  # a copy: a scoring thread may add one meanwhile
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
 
@@ -445,7 +445,7 @@ class Queue:
                 else:
                     self._start(run)
             if self._procs or self._scoring:
-                time.sleep(0.5 if self._scoring else 2.0)
+                time.sleep(2.0)
         if stopped:
             self._say(f"stopped at step {self.stop_at} and scored in {self.segments}: {', '.join(sorted(stopped))}; "
                       "run the same command without --stop-at (or with a later step) to continue")
