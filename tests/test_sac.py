@@ -175,3 +175,20 @@ def test_sac_spd_trainer_learns_with_the_prior_frozen(tmp_path):
     assert moved, "the new actor never moved"
     for name, tensor in prior["agent"]["actor"].items():
         assert torch.equal(tensor, spd["agent"]["prior"][name]), f"prior weight {name} changed"
+
+
+def test_actor_stats_show_the_pre_squash_gaussian_and_its_bounds():
+    """The actor's logged stats report the largest |μ| and the share of log σ at a bound: the
+    signs of a run whose means run off into tanh's tails or whose stds pile up at a clamp."""
+    torch.manual_seed(0)
+    agent = SAC(6, 2, SACConfig(hidden=[16, 16], min_log_std=-5.0, max_log_std=2.0))
+    obs = torch.randn(32, 6)
+    _, free, _ = agent.actor_loss(obs)
+    assert free["sac/log_std_at_bound"] == 0.0
+    with torch.no_grad():
+        agent.actor.mean.bias.fill_(50.0)
+        agent.actor.log_std.bias.fill_(-100.0)  # every log σ clamped at the lower bound
+    _, pinned, _ = agent.actor_loss(obs)
+    assert pinned["sac/log_std_at_bound"] == 1.0
+    assert pinned["sac/log_std_mean"] == pytest.approx(-5.0)
+    assert pinned["sac/mean_abs_max"] > 40.0 > free["sac/mean_abs_max"]
