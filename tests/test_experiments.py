@@ -549,6 +549,34 @@ def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_p
     assert "missing: no such segments folder" in capsys.readouterr().err
 
 
+def test_a_diverged_run_is_marked_and_answers_no_forgetting_claim(tmp_path, capsys):
+    from hpd_rearrange.experiments.__main__ import main
+    from hpd_rearrange.experiments.plan import tab2_run
+
+    seg = tmp_path / "segments"
+    prior = tab1_run("ssd", "task1", 0).name
+    spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
+    _fake_result(seg / "step0", prior, "task1", 68, 0)
+    for n, (a, b) in ((96000, (70, 16)), (160000, (69, 0))):
+        _fake_result(seg / f"step{n}", spd, "task1", a, 0)
+        _fake_result(seg / f"step{n}", rl, "task1", b, 0)
+    (seg / "diverged.json").write_text(json.dumps({rl: {"step": 120000, "evidence": "its KL ran off."}}))
+    assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
+    md = (seg / "TRAJECTORY.md").read_text()
+    # before the divergence the claim is answered; after it, the RL point is marked and the claim is not
+    assert "| N²M² + SSD (Task 1) + RL (Task 2) | 68 / 68 | 16 / 16 | 0 / 0 † | 44 / 31 |" in md
+    assert f"- {rl}: diverged at step 120,000. its KL ran off." in md
+    assert f"96k **yes** (SPD 70, RL 16); 160k **not answered** (SPD 69, RL 0; diverged: {rl})." in md
+    # bad annotations are errors naming the file and field
+    (seg / "diverged.json").write_text(json.dumps({rl: {"step": "late", "evidence": "x"}}))
+    capsys.readouterr()
+    assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 2
+    assert f"diverged.json: {rl}.step: expected a positive integer, got 'late'" in capsys.readouterr().err
+    (seg / "diverged.json").write_text(json.dumps({rl: {"step": 5}}))
+    assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 2
+    assert f"diverged.json: {rl}.evidence: expected the text" in capsys.readouterr().err
+
+
 def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
     results = tmp_path / "results"
     cfg = {"sac": {"updates_per_step": 8.0, "lr": 1e-4}, "mapmm": {"seed": 0}, "log": {"run_dir": "a"}}

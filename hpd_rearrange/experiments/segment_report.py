@@ -12,6 +12,11 @@ one row are pooled over seeds with the same checks as the tables (`report.cell`)
 paper's 1e6-step numbers; then the paper's forgetting claim answered at each step against the
 prior's own score), `<out>/trajectory.json` (all four metrics, the runs and seeds per point)
 and `<out>/trajectory.png` (TCR and PSR against env steps, one panel per evaluation task).
+
+`<segments>/diverged.json`, if present, names runs whose training diverged (written by hand from
+their logs: {run: {"step": N, "evidence": text}}). A point scored at or after its run's divergence
+is marked †, and the forgetting claim is not answered there: a collapsed control says nothing
+about forgetting.
 """
 
 from __future__ import annotations
@@ -26,6 +31,34 @@ from .report import PAPER_TAB2, SEEDS_PER_CELL, cell, task_label
 
 COMMAND = "python -m hpd_rearrange.experiments report segments"
 STEP_DIR = re.compile(r"step(\d+)")
+
+
+DIVERGED = "diverged.json"
+
+
+def load_diverged(segments: Path) -> dict[str, dict]:
+    """{run: {"step": int, "evidence": str}} from `<segments>/diverged.json`; {} without one."""
+    path = segments / DIVERGED
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected an object {{run: {{\"step\": N, \"evidence\": text}}}}")
+    for run, entry in data.items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("step"), int) or entry["step"] <= 0:
+            raise ValueError(f"{path}: {run}.step: expected a positive integer, got "
+                             f"{entry.get('step') if isinstance(entry, dict) else entry!r}")
+        if not isinstance(entry.get("evidence"), str) or not entry["evidence"].strip():
+            raise ValueError(f"{path}: {run}.evidence: expected the text that shows the divergence")
+    return data
+
+
+def diverged_before(c: dict, n: int, diverged: dict[str, dict]) -> list[str]:
+    """The runs pooled in point c (scored at step n) whose training had diverged by then."""
+    return [r for r in c["runs"] if r in diverged and diverged[r]["step"] <= n]
 
 
 def segment_steps(segments: Path) -> list[int]:
@@ -65,6 +98,11 @@ def build(segments: Path, seeds: list[int]) -> dict:
     return out
 
 
+def _marked(c: dict | None, n: int, diverged: dict[str, dict]) -> str:
+    text = _fmt(c)
+    return text + " †" if c is not None and diverged_before(c, n, diverged) else text
+
+
 def _fmt(c: dict | None) -> str:
     if c is None:
         return "–"
@@ -78,10 +116,11 @@ def _kstep(n: int) -> str:
     return "prior (0)" if n == 0 else f"{n // 1000}k"
 
 
-def claim(t: dict, source: str) -> str | None:
+def claim(t: dict, source: str, diverged: dict[str, dict] | None = None) -> str | None:
     """Table II's claim on the source task, answered at every step where the prior (step 0), SPD and
-    RL fine-tuning are all scored on it: SPD within 5 TCR points of the prior, RL ≥ 10 below it.
-    None when no step has all three."""
+    RL fine-tuning are all scored on it: SPD within 5 TCR points of the prior, RL ≥ 10 below it;
+    not answered at a step where either's run had diverged. None when no step has all three."""
+    diverged = diverged or {}
     rows = {m: t.get(row_label(m, source)) for m in ("spd", "rl")}
     if not all(rows.values()):
         return None
@@ -95,15 +134,20 @@ def claim(t: dict, source: str) -> str | None:
     prior = tcr(spd[0])
     parts = []
     for n in sorted(set(spd) & set(rl) - {0}):
+        scores = f"SPD {tcr(spd[n]):.0f}, RL {tcr(rl[n]):.0f}"
+        gone = diverged_before(spd[n], n, diverged) + diverged_before(rl[n], n, diverged)
+        if gone:
+            parts.append(f"{_kstep(n)} **not answered** ({scores}; diverged: {', '.join(gone)})")
+            continue
         ok = prior - tcr(spd[n]) <= 5 and prior - tcr(rl[n]) >= 10
-        parts.append(f"{_kstep(n)} {'**yes**' if ok else '**no**'} (SPD {tcr(spd[n]):.0f}, RL {tcr(rl[n]):.0f})")
+        parts.append(f"{_kstep(n)} {'**yes**' if ok else '**no**'} ({scores})")
     if not parts:
         return None
     return (f"- SPD keeps {task_label(source)}'s TCR within 5 points of the prior ({prior:.0f}) while RL fine-tuning "
             f"loses ≥ 10: " + "; ".join(parts) + ".")
 
 
-def markdown(t: dict) -> str:
+def markdown(t: dict, diverged: dict[str, dict] | None = None) -> str:
     steps = sorted({n for row in t.values() for per in row["points"].values() for n in per})
     seeds = sorted({c["seeds"] for row in t.values() for per in row["points"].values() for c in per.values()})
     lines = ["# Map-based system: Table II's fine-tunes across their segments", "",
@@ -120,10 +164,15 @@ def markdown(t: dict) -> str:
         for label, row in t.items():
             paper = PAPER_TAB2.get(label, {}).get(task)
             ptxt = "–" if paper is None else f"{paper[2]:.0f} / {paper[3]:.0f}"
-            lines.append(f"| {label} | " + " | ".join(_fmt(row["points"][task].get(n)) for n in steps)
-                         + f" | {ptxt} |")
+            lines.append(f"| {label} | " + " | ".join(_marked(row["points"][task].get(n), n, diverged or {})
+                                                     for n in steps) + f" | {ptxt} |")
         lines.append("")
-    verdicts = [c for source in TASKS if (c := claim(t, source))]
+    runs = {r for row in t.values() for per in row["points"].values() for c in per.values() for r in c["runs"]}
+    notes = [f"- {run}: diverged at step {e['step']:,}. {e['evidence']}"
+             for run, e in sorted((diverged or {}).items()) if run in runs]
+    if notes:
+        lines += ["† Scored at or after its run's training diverged (`diverged.json`):", "", *notes, ""]
+    verdicts = [c for source in TASKS if (c := claim(t, source, diverged))]
     if verdicts:
         lines += ["## The paper's forgetting claim, step by step", "",
                   "Against the prior's own score (step 0), the policy each fine-tune starts from; seed counts "
@@ -131,9 +180,10 @@ def markdown(t: dict) -> str:
     return "\n".join(lines)
 
 
-def plot(t: dict, path: Path) -> bool:
+def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
     """TCR (solid) and PSR (dashed) against env steps per evaluation task; the paper's 1e6-step TCR
-    as a dotted line in the row's colour. False if there is nothing to draw."""
+    as a dotted line in the row's colour; a black × on a point scored after its run diverged.
+    False if there is nothing to draw."""
     if not t:
         return False
     import matplotlib
@@ -155,6 +205,9 @@ def plot(t: dict, path: Path) -> bool:
             psr = [per[n]["summary"]["PSR"]["mean"] for n in xs]
             ax.plot(xs, tcr, "o-", color=colour, label=label)
             ax.plot(xs, psr, "s--", color=colour, alpha=0.6, markersize=4)
+            gone = [(n, v) for n, v in zip(xs, tcr, strict=True) if diverged_before(per[n], n, diverged or {})]
+            if gone:
+                ax.plot(*zip(*gone, strict=True), "x", color="black", markersize=9, label=f"{label}: after divergence")
             paper = PAPER_TAB2.get(label, {}).get(task)
             if paper is not None:
                 ax.axhline(paper[2], color=colour, linestyle=":", linewidth=1)
@@ -172,10 +225,11 @@ def write_segment_report(segments: Path, out: Path, seeds: list[int]) -> dict:
     t = build(segments, seeds)
     if not t:
         raise ValueError(f"{segments}: no Table II fine-tune is scored in any step<N>/ folder (seeds {seeds})")
-    atomic_write_text(out / "TRAJECTORY.md", markdown(t))
+    diverged = load_diverged(segments)
+    atomic_write_text(out / "TRAJECTORY.md", markdown(t, diverged))
     plain = {label: {"prior": row["prior"],
                      "points": {task: {str(n): c for n, c in per.items()} for task, per in row["points"].items()}}
              for label, row in t.items()}
     atomic_write_text(out / "trajectory.json", json.dumps(plain, indent=1) + "\n")
-    plot(t, out / "trajectory.png")
+    plot(t, out / "trajectory.png", diverged)
     return t
