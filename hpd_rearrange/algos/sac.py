@@ -315,13 +315,12 @@ class SAC:
         prior_lp = (self.prior.log_prob_pre_squash(obs, u) if self.prior is not None and self.finetune.method == "spd"
                     else torch.zeros_like(q))
         loss = spd_policy_loss(q, logp, prior_lp, self.omega_prime, self.alpha_hat)
+        # the pre-squash Gaussian itself: a run whose means run off into tanh's flat tails or whose
+        # stds pile up at a bound shows it here before its returns fall
+        ls, (lo, hi) = log_std.detach(), self.actor.bounds
         stats = {"sac/log_prob": float(logp.detach().mean()), "sac/q": float(q.detach().mean()),
-                 # the pre-squash Gaussian itself: a run whose means run off into tanh's flat tails or
-                 # whose stds pile up at a bound shows it here before its returns fall
-                 "sac/mean_abs_max": float(mean.detach().abs().max()),
-                 "sac/log_std_mean": float(log_std.detach().mean()),
-                 "sac/log_std_at_bound": float(((log_std.detach() <= self.actor.bounds[0])
-                                                | (log_std.detach() >= self.actor.bounds[1])).float().mean())}
+                 "sac/mean_abs_max": float(mean.detach().abs().max()), "sac/log_std_mean": float(ls.mean()),
+                 "sac/log_std_at_bound": float(((ls <= lo) | (ls >= hi)).float().mean())}
         if self.finetune.method == "rl_kl":
             with torch.no_grad():
                 p_mean, p_log_std = self.prior.dist(obs)

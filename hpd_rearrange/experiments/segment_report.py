@@ -148,6 +148,7 @@ def claim(t: dict, source: str, diverged: dict[str, dict] | None = None) -> str 
 
 
 def markdown(t: dict, diverged: dict[str, dict] | None = None) -> str:
+    diverged = diverged or {}
     steps = sorted({n for row in t.values() for per in row["points"].values() for n in per})
     seeds = sorted({c["seeds"] for row in t.values() for per in row["points"].values() for c in per.values()})
     lines = ["# Map-based system: Table II's fine-tunes across their segments", "",
@@ -164,12 +165,12 @@ def markdown(t: dict, diverged: dict[str, dict] | None = None) -> str:
         for label, row in t.items():
             paper = PAPER_TAB2.get(label, {}).get(task)
             ptxt = "–" if paper is None else f"{paper[2]:.0f} / {paper[3]:.0f}"
-            lines.append(f"| {label} | " + " | ".join(_marked(row["points"][task].get(n), n, diverged or {})
+            lines.append(f"| {label} | " + " | ".join(_marked(row["points"][task].get(n), n, diverged)
                                                      for n in steps) + f" | {ptxt} |")
         lines.append("")
     runs = {r for row in t.values() for per in row["points"].values() for c in per.values() for r in c["runs"]}
     notes = [f"- {run}: diverged at step {e['step']:,}. {e['evidence']}"
-             for run, e in sorted((diverged or {}).items()) if run in runs]
+             for run, e in sorted(diverged.items()) if run in runs]
     if notes:
         lines += ["† Scored at or after its run's training diverged (`diverged.json`):", "", *notes, ""]
     verdicts = [c for source in TASKS if (c := claim(t, source, diverged))]
@@ -186,6 +187,7 @@ def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
     False if there is nothing to draw."""
     if not t:
         return False
+    diverged = diverged or {}
     import matplotlib
 
     matplotlib.use("Agg")
@@ -205,7 +207,7 @@ def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
             psr = [per[n]["summary"]["PSR"]["mean"] for n in xs]
             ax.plot(xs, tcr, "o-", color=colour, label=label)
             ax.plot(xs, psr, "s--", color=colour, alpha=0.6, markersize=4)
-            gone = [(n, v) for n, v in zip(xs, tcr, strict=True) if diverged_before(per[n], n, diverged or {})]
+            gone = [(n, v) for n, v in zip(xs, tcr, strict=True) if diverged_before(per[n], n, diverged)]
             if gone:
                 ax.plot(*zip(*gone, strict=True), "x", color="black", markersize=9, label=f"{label}: after divergence")
             paper = PAPER_TAB2.get(label, {}).get(task)
