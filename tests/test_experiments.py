@@ -577,6 +577,39 @@ def test_a_diverged_run_is_marked_and_answers_no_forgetting_claim(tmp_path, caps
     assert f"diverged.json: {rl}.evidence: expected the text" in capsys.readouterr().err
 
 
+def test_a_run_trained_again_from_before_its_divergence_answers_the_claim_again(tmp_path, capsys):
+    """diverged.json's `rerun`: the diverged run's scores are archived, the step folders hold the
+    rerun's, which are marked ‡ (not †) and answer the claim; a bad rerun entry names its field."""
+    from hpd_rearrange.experiments.__main__ import main
+    from hpd_rearrange.experiments.plan import tab2_run
+
+    seg = tmp_path / "segments"
+    prior = tab1_run("ssd", "task1", 0).name
+    spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
+    _fake_result(seg / "step0", prior, "task1", 68, 0)
+    for n, (a, b) in ((96000, (70, 16)), (160000, (69, 30))):
+        _fake_result(seg / f"step{n}", spd, "task1", a, 0)
+        _fake_result(seg / f"step{n}", rl, "task1", b, 0)
+    _fake_result(seg / "diverged" / "rl_unbounded" / "step160000", rl, "task1", 0, 0)  # the diverged run's score
+    entry = {"step": 120000, "evidence": "its KL ran off.",
+             "rerun": {"from": 96000, "change": "sac.max_abs_mean=5", "archived": "diverged/rl_unbounded"}}
+    (seg / "diverged.json").write_text(json.dumps({rl: entry}))
+    assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
+    md = (seg / "TRAJECTORY.md").read_text()
+    assert "| N²M² + SSD (Task 1) + RL (Task 2) | 68 / 68 | 16 / 16 | 30 / 30 ‡ | 44 / 31 |" in md
+    assert "†" not in md.split("Runs whose training diverged")[0]
+    assert ("Rerun from its checkpoint at step 96,000 with sac.max_abs_mean=5: its points after 96k are the "
+            "rerun's (‡); the diverged run's scores are kept in `diverged/rl_unbounded`.") in md
+    assert "96k **yes** (SPD 70, RL 16); 160k **yes** (SPD 69, RL 30 ‡)." in md
+    for bad, message in (({**entry["rerun"], "from": 120000}, "rerun.from: expected a step in [0, 120000)"),
+                         ({**entry["rerun"], "change": " "}, "rerun.change: expected the text"),
+                         ({**entry["rerun"], "archived": "nowhere"}, "rerun.archived: expected a folder under")):
+        (seg / "diverged.json").write_text(json.dumps({rl: {**entry, "rerun": bad}}))
+        capsys.readouterr()
+        assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 2
+        assert f"diverged.json: {rl}.{message}" in capsys.readouterr().err
+
+
 def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
     results = tmp_path / "results"
     cfg = {"sac": {"updates_per_step": 8.0, "lr": 1e-4}, "mapmm": {"seed": 0}, "log": {"run_dir": "a"}}
@@ -627,3 +660,21 @@ def test_progress_writes_the_curves_of_training_runs_only(tmp_path, capsys):
     (run_dir / "history.json").write_text("[{")
     assert main(args) == 2
     assert f"{run_dir / 'history.json'}: not a training history" in capsys.readouterr().err
+
+
+def test_table2_fine_tunes_take_the_plans_mean_bound_also_when_they_resume(tmp_path):
+    """The mean bound was set on Table II's fine-tunes mid-run: a fresh start and a resume from a
+    checkpoint (whose own config lacks it) both train with it; other overrides stay the checkpoint's."""
+    from hpd_rearrange.experiments.plan import tab2_run
+    from hpd_rearrange.experiments.queue import Paths, train_command
+
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    for method in ("rl", "rl_kl", "spd"):
+        run = tab2_run(method, "task1", 0)
+        fresh = train_command(paths, run)
+        assert "--config" in fresh and "sac.max_abs_mean=5" in fresh and f"finetune.method={method}" in fresh
+        paths.checkpoint(run).parent.mkdir(parents=True)
+        paths.checkpoint(run).write_bytes(b"x")
+        resumed = train_command(paths, run)
+        assert "--resume" in resumed and "sac.max_abs_mean=5" in resumed
+        assert not [a for a in resumed if a.startswith(("finetune.", "seed=", "mapmm.seed="))]

@@ -192,3 +192,76 @@ def test_actor_stats_show_the_pre_squash_gaussian_and_its_bounds():
     assert pinned["sac/log_std_at_bound"] == 1.0
     assert pinned["sac/log_std_mean"] == pytest.approx(-5.0)
     assert pinned["sac/mean_abs_max"] > 40.0 > free["sac/mean_abs_max"]
+
+
+def test_a_mean_bound_clamps_only_beyond_it_and_counts_the_means_it_holds():
+    """sac.max_abs_mean: below the bound the actor is the unbounded one, to the bit (so runs whose
+    means stay inside train exactly as without it); beyond it μ is held at ±bound, and the share of
+    means held there is logged."""
+    torch.manual_seed(0)
+    free = SquashedGaussianActor(6, 2, [16], -5.0, 2.0)
+    bounded = SquashedGaussianActor(6, 2, [16], -5.0, 2.0, max_abs_mean=5.0)
+    bounded.load_state_dict(free.state_dict())
+    obs = torch.randn(64, 6)
+    assert float(free.dist(obs)[0].detach().abs().max()) < 5.0
+    for a, b in zip(free.dist(obs), bounded.dist(obs), strict=True):
+        assert torch.equal(a, b)
+    with torch.no_grad():
+        for net in (free, bounded):
+            net.mean.weight[0].fill_(30.0)  # action 0's mean far beyond the bound, of either sign
+    mean_free, mean_bounded = free.dist(obs)[0], bounded.dist(obs)[0]
+    assert float(mean_free[:, 0].abs().max()) > 50.0
+    assert float(mean_bounded[:, 0].abs().max()) == 5.0
+    assert torch.equal(mean_bounded[:, 1], mean_free[:, 1])
+    agent = SAC(6, 2, SACConfig(hidden=[16], max_abs_mean=5.0))
+    agent.actor.load_state_dict(bounded.state_dict())
+    _, stats, _ = agent.actor_loss(obs)
+    held = float((mean_free.abs() >= 5.0).float().mean())
+    assert 0.3 < held <= 0.5  # about every action-0 mean, none of action 1's
+    assert stats["sac/mean_at_bound"] == pytest.approx(held)
+    assert stats["sac/mean_abs_max"] == 5.0
+    assert SAC(6, 2, SACConfig(hidden=[16])).actor_loss(obs)[1]["sac/mean_at_bound"] == 0.0
+    with pytest.raises(ValueError, match="sac.max_abs_mean: must be > 0 or null, got 0"):
+        SACConfig(max_abs_mean=0)
+
+
+def test_a_mean_bound_is_carried_by_checkpoint_prior_resume_and_acting_policy(tmp_path, capsys):
+    """The bound is part of the actor: in the checkpoint's architecture (only when set, so unbounded
+    checkpoints keep their signature), used by the acting policy; a prior keeps its own bound; a
+    resume may set one on an unbounded run and says so."""
+    from hpd_rearrange.train.checkpoint import load_sac_actor
+
+    plain = tmp_path / "plain"
+    train(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={plain}", "log.checkpoint_every=1",
+                                          "total_steps=80"]))
+    plain_ckpt = load_checkpoint(plain / "checkpoints" / "last.pt")
+    assert "max_abs_mean" not in plain_ckpt["architecture"]
+    # resumed with a bound: the note, then a bounded run from the unbounded weights
+    capsys.readouterr()
+    resumed = tmp_path / "resumed"
+    train(load_config(TrainConfig, None, [f"log.run_dir={resumed}", "total_steps=160", "sac.max_abs_mean=0.5"],
+                      base=plain_ckpt["config"]), resume=str(plain / "checkpoints" / "last.pt"))
+    assert "sac.max_abs_mean changes from none to ±0.5: from step 80 on" in capsys.readouterr().err
+    bounded_ckpt = load_checkpoint(resumed / "checkpoints" / "last.pt")
+    assert bounded_ckpt["architecture"]["max_abs_mean"] == 0.5
+    # fine-tuning with a bound from the unbounded prior: the prior acts unbounded, the new actor bounded
+    from hpd_rearrange.train.sac_trainer import SACTrainer
+
+    trainer = SACTrainer(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={tmp_path / 'spd'}",
+                                                         "finetune.method=spd", "sac.max_abs_mean=0.5",
+                                                         f"finetune.prior={plain / 'checkpoints' / 'last.pt'}"]))
+    assert trainer.agent.prior.max_abs_mean is None and trainer.agent.actor.max_abs_mean == 0.5
+    # the acting policy of the bounded checkpoint acts with its bound
+    space, action_dim = trainer.env.single_observation_space, trainer.action_dim
+    actor, _ = load_sac_actor(resumed / "checkpoints" / "last.pt", space, action_dim)
+    assert actor.max_abs_mean == 0.5
+    with torch.no_grad():
+        actor.mean.bias.fill_(9.0)
+    assert float(actor.dist(torch.zeros(1, actor.encoder.layout.dim))[0].max()) == 0.5
+    # a corrupt bound in a checkpoint is an error naming the file and the field
+    from hpd_rearrange.train.checkpoint import save_checkpoint
+
+    bad = dict(bounded_ckpt, architecture={**bounded_ckpt["architecture"], "max_abs_mean": "five"})
+    save_checkpoint(tmp_path / "bad.pt", bad)
+    with pytest.raises(CheckpointError, match=r"bad.pt: architecture field 'max_abs_mean' is 'five'"):
+        load_sac_actor(tmp_path / "bad.pt", space, action_dim)

@@ -72,6 +72,9 @@ class SACConfig:
     target_entropy: float | None = None  # None: −|A|
     min_log_std: float = -5.0
     max_log_std: float = 2.0
+    # Clamp the actor's pre-squash mean to ±max_abs_mean (None: unbounded, as every run before this
+    # option). tanh(5) = 0.99991: a bound of 5 leaves every reachable action reachable.
+    max_abs_mean: float | None = None
     # The map encoder (observations with a map only, e.g. the map-based system's local_map).
     map_channels: list[int] = field(default_factory=lambda: [16, 32, 64])
     map_features: int = 256
@@ -97,6 +100,8 @@ class SACConfig:
                 or self.map_first_stride < 1:
             raise ValueError(f"sac.map_channels {self.map_channels}, map_features {self.map_features}, "
                              f"map_first_stride {self.map_first_stride}: all must be >= 1")
+        if self.max_abs_mean is not None and not self.max_abs_mean > 0:
+            raise ValueError(f"sac.max_abs_mean: must be > 0 or null, got {self.max_abs_mean}")
         if self.log_interval < 1:
             raise ValueError(f"sac.log_interval: must be >= 1, got {self.log_interval}")
         if not 0.0 <= self.mirror_prob <= 1.0:
@@ -218,7 +223,7 @@ class SAC:
         self.device = torch.device(device)
         net = cfg.net_kwargs(layout)
         self.actor = SquashedGaussianActor(obs_dim, action_dim, cfg.hidden, cfg.min_log_std, cfg.max_log_std,
-                                           **net).to(device)
+                                           **net, max_abs_mean=cfg.max_abs_mean).to(device)
         self.critic = TwinQ(obs_dim, action_dim, cfg.hidden, **net).to(device)
         self.prior: SquashedGaussianActor | None = None
         if self.finetune.active:
@@ -318,9 +323,11 @@ class SAC:
         # the pre-squash Gaussian itself: a run whose means run off into tanh's flat tails or whose
         # stds pile up at a bound shows it here before its returns fall
         ls, (lo, hi) = log_std.detach(), self.actor.bounds
+        mean_abs, bound = mean.detach().abs(), self.actor.max_abs_mean
         stats = {"sac/log_prob": float(logp.detach().mean()), "sac/q": float(q.detach().mean()),
-                 "sac/mean_abs_max": float(mean.detach().abs().max()), "sac/log_std_mean": float(ls.mean()),
-                 "sac/log_std_at_bound": float(((ls <= lo) | (ls >= hi)).float().mean())}
+                 "sac/mean_abs_max": float(mean_abs.max()), "sac/log_std_mean": float(ls.mean()),
+                 "sac/log_std_at_bound": float(((ls <= lo) | (ls >= hi)).float().mean()),
+                 "sac/mean_at_bound": 0.0 if bound is None else float((mean_abs >= bound).float().mean())}
         if self.finetune.method == "rl_kl":
             with torch.no_grad():
                 p_mean, p_log_std = self.prior.dist(obs)

@@ -32,6 +32,14 @@ from dataclasses import dataclass
 
 from ..contract import MAPMM_SUBSKILLS
 
+# Table II's fine-tunes bound the actor's pre-squash mean (sac.max_abs_mean): the RL fine-tune of
+# seed 0 diverged at ~465k without it, its means running off into tanh's tails (eval/mapmm/
+# table_notes.md). All three methods get the same bound; it was set from their 448k checkpoints on.
+FINETUNE_OVERRIDES = ("sac.max_abs_mean=5",)
+# Settings a run takes from its plan even when it continues from a checkpoint (whose own config it
+# otherwise keeps), so that a bound introduced mid-run holds for every later segment.
+PLAN_WINS_ON_RESUME = ("sac.max_abs_mean=",)
+
 MAP_TABLES = ("tab1", "tab2", "tab4")
 TABLES = (*MAP_TABLES, "all", "ssd_state")
 TASKS = ("task1", "task2")
@@ -71,8 +79,9 @@ def tab1_run(method: str, task: str, seed: int) -> RunSpec:
 
 def tab2_run(method: str, source: str, seed: int) -> RunSpec:
     target = OTHER[source]
-    return RunSpec(f"ssd_{source}_{method}_{target}_s{seed}", f"mapmm_{target}_ssd", (f"finetune.method={method}",),
-                   seed, TASKS, prior=tab1_run("ssd", source, seed).name)
+    return RunSpec(f"ssd_{source}_{method}_{target}_s{seed}", f"mapmm_{target}_ssd",
+                   (f"finetune.method={method}", *FINETUNE_OVERRIDES), seed, TASKS,
+                   prior=tab1_run("ssd", source, seed).name)
 
 
 def tab4_run(dropped: str, seed: int) -> RunSpec:

@@ -53,7 +53,7 @@ from pathlib import Path
 
 from ..io_utils import atomic_write_text
 from ..mapmm.metrics import metrics_line
-from .plan import RunSpec
+from .plan import PLAN_WINS_ON_RESUME, RunSpec
 
 
 @dataclass
@@ -120,8 +120,9 @@ def train_command(paths: Paths, run: RunSpec, python: str = sys.executable, stop
     over = run.train_overrides(str(paths.run_dir(run)), prior)
     segment = ["--stop-at", str(stop_at)] if stop_at is not None else []
     if paths.checkpoint(run).is_file():
-        # the checkpoint's own config; the run folder and progress bar as this queue wants them
-        keep = [o for o in over if o.startswith(("log.run_dir=", "log.progress="))]
+        # the checkpoint's own config; the run folder, progress bar and the plan's resume settings as
+        # this queue wants them
+        keep = [o for o in over if o.startswith(("log.run_dir=", "log.progress=", *PLAN_WINS_ON_RESUME))]
         return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *segment, *keep]
     return [python, "-m", "hpd_rearrange.train", "--config", run.config, *segment, *over]
 

@@ -16,7 +16,10 @@ and `<out>/trajectory.png` (TCR and PSR against env steps, one panel per evaluat
 `<segments>/diverged.json`, if present, names runs whose training diverged (written by hand from
 their logs: {run: {"step": N, "evidence": text}}). A point scored at or after its run's divergence
 is marked †, and the forgetting claim is not answered there: a collapsed control says nothing
-about forgetting.
+about forgetting. An entry may add `"rerun": {"from": F, "change": text, "archived": folder}`: the
+run was trained again from its checkpoint at step F < N with that change, its scores after F in
+the step folders are the rerun's (marked ‡, and they answer the claim), and the diverged run's
+own scores were moved to `<segments>/<folder>` (kept, not read).
 """
 
 from __future__ import annotations
@@ -53,12 +56,36 @@ def load_diverged(segments: Path) -> dict[str, dict]:
                              f"{entry.get('step') if isinstance(entry, dict) else entry!r}")
         if not isinstance(entry.get("evidence"), str) or not entry["evidence"].strip():
             raise ValueError(f"{path}: {run}.evidence: expected the text that shows the divergence")
+        if "rerun" in entry:
+            _check_rerun(path, run, entry["rerun"], entry["step"], segments)
     return data
 
 
+def _check_rerun(path: Path, run: str, rerun, step: int, segments: Path) -> None:
+    if not isinstance(rerun, dict):
+        raise ValueError(f"{path}: {run}.rerun: expected {{\"from\": F, \"change\": text, \"archived\": folder}}, "
+                         f"got {rerun!r}")
+    start = rerun.get("from")
+    if isinstance(start, bool) or not isinstance(start, int) or not 0 <= start < step:
+        raise ValueError(f"{path}: {run}.rerun.from: expected a step in [0, {step}) (before the divergence), "
+                         f"got {start!r}")
+    if not isinstance(rerun.get("change"), str) or not rerun["change"].strip():
+        raise ValueError(f"{path}: {run}.rerun.change: expected the text of what the rerun changed")
+    folder = rerun.get("archived")
+    if not isinstance(folder, str) or not folder.strip() or not (segments / folder).is_dir():
+        raise ValueError(f"{path}: {run}.rerun.archived: expected a folder under {segments} holding the diverged "
+                         f"run's scores, got {folder!r}")
+
+
 def diverged_before(c: dict, n: int, diverged: dict[str, dict]) -> list[str]:
-    """The runs pooled in point c (scored at step n) whose training had diverged by then."""
-    return [r for r in c["runs"] if r in diverged and diverged[r]["step"] <= n]
+    """The runs pooled in point c (scored at step n) whose training had diverged by then (a run
+    trained again from before its divergence has no diverged point: those were archived)."""
+    return [r for r in c["runs"] if r in diverged and "rerun" not in diverged[r] and diverged[r]["step"] <= n]
+
+
+def rerun_before(c: dict, n: int, diverged: dict[str, dict]) -> list[str]:
+    """The runs pooled in point c (scored at step n) scored on their rerun (after its start)."""
+    return [r for r in c["runs"] if r in diverged and "rerun" in diverged[r] and diverged[r]["rerun"]["from"] < n]
 
 
 def segment_steps(segments: Path) -> list[int]:
@@ -100,7 +127,11 @@ def build(segments: Path, seeds: list[int]) -> dict:
 
 def _marked(c: dict | None, n: int, diverged: dict[str, dict]) -> str:
     text = _fmt(c)
-    return text + " †" if c is not None and diverged_before(c, n, diverged) else text
+    if c is not None and diverged_before(c, n, diverged):
+        text += " †"
+    if c is not None and rerun_before(c, n, diverged):
+        text += " ‡"
+    return text
 
 
 def _fmt(c: dict | None) -> str:
@@ -134,7 +165,8 @@ def claim(t: dict, source: str, diverged: dict[str, dict] | None = None) -> str 
     prior = tcr(spd[0])
     parts = []
     for n in sorted(set(spd) & set(rl) - {0}):
-        scores = f"SPD {tcr(spd[n]):.0f}, RL {tcr(rl[n]):.0f}"
+        mark = {m: " ‡" if rerun_before(c, n, diverged) else "" for m, c in (("spd", spd[n]), ("rl", rl[n]))}
+        scores = f"SPD {tcr(spd[n]):.0f}{mark['spd']}, RL {tcr(rl[n]):.0f}{mark['rl']}"
         gone = diverged_before(spd[n], n, diverged) + diverged_before(rl[n], n, diverged)
         if gone:
             parts.append(f"{_kstep(n)} **not answered** ({scores}; diverged: {', '.join(gone)})")
@@ -169,10 +201,10 @@ def markdown(t: dict, diverged: dict[str, dict] | None = None) -> str:
                                                      for n in steps) + f" | {ptxt} |")
         lines.append("")
     runs = {r for row in t.values() for per in row["points"].values() for c in per.values() for r in c["runs"]}
-    notes = [f"- {run}: diverged at step {e['step']:,}. {e['evidence']}"
-             for run, e in sorted(diverged.items()) if run in runs]
+    notes = [_divergence_note(run, e) for run, e in sorted(diverged.items()) if run in runs]
     if notes:
-        lines += ["† Scored at or after its run's training diverged (`diverged.json`):", "", *notes, ""]
+        lines += ["Runs whose training diverged (`diverged.json`); † a point scored at or after the divergence, "
+                  "‡ a point scored on the run's rerun from before it:", "", *notes, ""]
     verdicts = [c for source in TASKS if (c := claim(t, source, diverged))]
     if verdicts:
         lines += ["## The paper's forgetting claim, step by step", "",
@@ -181,9 +213,19 @@ def markdown(t: dict, diverged: dict[str, dict] | None = None) -> str:
     return "\n".join(lines)
 
 
+def _divergence_note(run: str, e: dict) -> str:
+    note = f"- {run}: diverged at step {e['step']:,}. {e['evidence']}"
+    if "rerun" in e:
+        r = e["rerun"]
+        note += (f" Rerun from its checkpoint at step {r['from']:,} with {r['change']}: its points after "
+                 f"{_kstep(r['from'])} are the rerun's (‡); the diverged run's scores are kept in `{r['archived']}`.")
+    return note
+
+
 def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
     """TCR (solid) and PSR (dashed) against env steps per evaluation task; the paper's 1e6-step TCR
-    as a dotted line in the row's colour; a black × on a point scored after its run diverged.
+    as a dotted line in the row's colour; a black × on a point scored after its run diverged, a
+    black ring on one scored on a rerun.
     False if there is nothing to draw."""
     if not t:
         return False
@@ -210,6 +252,10 @@ def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
             gone = [(n, v) for n, v in zip(xs, tcr, strict=True) if diverged_before(per[n], n, diverged)]
             if gone:
                 ax.plot(*zip(*gone, strict=True), "x", color="black", markersize=9, label=f"{label}: after divergence")
+            again = [(n, v) for n, v in zip(xs, tcr, strict=True) if rerun_before(per[n], n, diverged)]
+            if again:
+                ax.plot(*zip(*again, strict=True), "o", markerfacecolor="none", markeredgecolor="black", markersize=10,
+                        label=f"{label}: rerun (‡)")
             paper = PAPER_TAB2.get(label, {}).get(task)
             if paper is not None:
                 ax.axhline(paper[2], color=colour, linestyle=":", linewidth=1)

@@ -162,21 +162,32 @@ def _encoder(obs_dim: int, layout: FlatLayout | None, channels: list[int], featu
 
 
 class SquashedGaussianActor(nn.Module):
-    """a = tanh(u), u ∼ N(μ(o), σ(o)²); o is encoded by its own `MapStateEncoder`."""
+    """a = tanh(u), u ∼ N(μ(o), σ(o)²); o is encoded by its own `MapStateEncoder`.
+
+    log σ is clamped to its bounds; μ is clamped to ±`max_abs_mean` when one is given (None: μ is
+    the linear head's output). The clamp is the identity below the bound, so a run whose means stay
+    inside it trains exactly as without; it stops means that run off into tanh's flat tails, where
+    the action no longer changes but a KL between pre-squash Gaussians grows without limit."""
 
     def __init__(self, obs_dim: int, action_dim: int, hidden: list[int], min_log_std: float, max_log_std: float,
                  layout: FlatLayout | None = None, map_channels: list[int] = (16, 32, 64), map_features: int = 256,
-                 map_first_stride: int = 2):
+                 map_first_stride: int = 2, max_abs_mean: float | None = None):
         super().__init__()
         self.encoder = _encoder(obs_dim, layout, list(map_channels), map_features, map_first_stride)
         self.trunk = nn.Sequential(mlp([self.encoder.out_dim, *hidden]), nn.ReLU())
         self.mean = nn.Linear(hidden[-1], action_dim)
         self.log_std = nn.Linear(hidden[-1], action_dim)
         self.bounds = (min_log_std, max_log_std)
+        if max_abs_mean is not None and not max_abs_mean > 0:
+            raise ValueError(f"max_abs_mean: must be > 0 or None, got {max_abs_mean}")
+        self.max_abs_mean = None if max_abs_mean is None else float(max_abs_mean)
 
     def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.trunk(x)
-        return self.mean(z), self.log_std(z).clamp(*self.bounds)
+        mean = self.mean(z)
+        if self.max_abs_mean is not None:
+            mean = mean.clamp(-self.max_abs_mean, self.max_abs_mean)
+        return mean, self.log_std(z).clamp(*self.bounds)
 
     def dist(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.heads(self.encoder(obs))

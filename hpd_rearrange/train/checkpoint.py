@@ -274,13 +274,41 @@ def load_prior(path: Path | str, algo: str, signature: dict) -> dict:
     return policy_weights(path, ckpt)
 
 
-def check_architecture(path: Path | str, saved: dict, expected: dict) -> None:
-    """Raise CheckpointError listing every field where the saved architecture differs."""
-    a, b = flatten_dict(saved), flatten_dict(expected)
+def check_architecture(path: Path | str, saved: dict, expected: dict, ignore: tuple[str, ...] = ()) -> None:
+    """Raise CheckpointError listing every field where the saved architecture differs (top-level
+    fields named in `ignore` are not compared)."""
+    a = flatten_dict({k: v for k, v in saved.items() if k not in ignore})
+    b = flatten_dict({k: v for k, v in expected.items() if k not in ignore})
     diffs = [f"{k}: checkpoint has {a.get(k, '<missing>')!r}, this run has {b.get(k, '<missing>')!r}"
              for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
     if diffs:
         raise CheckpointError(f"{path}: checkpoint of another architecture — " + "; ".join(diffs))
+
+
+# A SAC actor's bound on its pre-squash mean (`sac.max_abs_mean`): in the architecture only when set,
+# so the checkpoints of earlier, unbounded runs keep their signature. A prior acts with its own bound
+# and a resume may set one, so these comparisons leave the field out (see `sac_mean_bound`).
+SAC_MEAN_BOUND = "max_abs_mean"
+
+
+def sac_mean_bound(path: Path | str, arch: dict) -> float | None:
+    """The bound on a SAC checkpoint's pre-squash mean (None: unbounded)."""
+    bound = arch.get(SAC_MEAN_BOUND)
+    if bound is None:
+        return None
+    if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0:
+        raise CheckpointError(f"{path}: architecture field {SAC_MEAN_BOUND!r} is {bound!r}, expected a number > 0")
+    return float(bound)
+
+
+def load_sac_prior(path: Path | str, signature: dict) -> tuple[dict, float | None]:
+    """A SAC prior's actor weights and its own mean bound, its architecture checked against this
+    run's `signature` except for the bound."""
+    ckpt = load_checkpoint(path)
+    require_algo(path, ckpt, "sac", "a SAC policy prior is needed")
+    arch = field(path, ckpt, "architecture")
+    check_architecture(path, arch, signature, ignore=(SAC_MEAN_BOUND,))
+    return policy_weights(path, ckpt), sac_mean_bound(path, arch)
 
 
 def load_weights(path: Path | str, module: torch.nn.Module, state: dict) -> None:
@@ -412,7 +440,8 @@ def load_sac_actor(path: Path | str, obs_space: gym.spaces.Dict, action_dim: int
         if not isinstance(enc, dict) or set(enc) != {"channels", "features", "first_stride"}:
             raise CheckpointError(f"{path}: architecture field 'map_encoder' is {enc!r}")
         net = {"map_channels": enc["channels"], "map_features": enc["features"], "map_first_stride": enc["first_stride"]}
-    actor = SquashedGaussianActor(layout.dim, action_dim, hidden, *log_std, layout=layout, **net)
+    actor = SquashedGaussianActor(layout.dim, action_dim, hidden, *log_std, layout=layout, **net,
+                                  max_abs_mean=sac_mean_bound(path, arch))
     load_weights(path, actor, field(path, ckpt, "agent", "actor"))
     return actor.eval().requires_grad_(False), layout
 

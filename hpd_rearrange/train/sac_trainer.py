@@ -35,9 +35,10 @@ from ..io_utils import atomic_write_text
 from ..policy.sac_nets import FlatLayout
 from . import distributed as dist_utils
 from .checkpoint import (
+    SAC_MEAN_BOUND,
     check_architecture,
     load_for_resume,
-    load_prior,
+    load_sac_prior,
     load_weights,
     progress,
     rng_state,
@@ -88,7 +89,19 @@ def sac_signature(layout: FlatLayout, action_dim: int, sac) -> dict:
         sig["map"] = {"key": layout.map_key, "shape": list(layout.map_shape)}
         sig["map_encoder"] = {"channels": list(sac.map_channels), "features": sac.map_features,
                               "first_stride": sac.map_first_stride}
+    if sac.max_abs_mean is not None:
+        sig[SAC_MEAN_BOUND] = float(sac.max_abs_mean)
     return sig
+
+
+def mean_bound_resume_note(path: str, step: int, saved: float | None, now: float | None) -> str | None:
+    """What a resume that changes `sac.max_abs_mean` does (None when it does not change it)."""
+    if saved == now:
+        return None
+    show = lambda b: "none" if b is None else f"±{b:g}"  # noqa: E731
+    return (f"resume: {path}: sac.max_abs_mean changes from {show(saved)} to {show(now)}: from step {step} on the "
+            "actor's pre-squash mean is bounded so (the weights are the checkpoint's); the run is no longer the "
+            "one its checkpoint would have continued")
 
 
 class SACTrainer:
@@ -115,9 +128,10 @@ class SACTrainer:
         prior = None
         net = cfg.sac.net_kwargs(self.layout)
         if cfg.finetune.active:
-            weights = load_prior(cfg.finetune.prior, "sac", self.signature(obs_dim))
+            # the prior acts with its own mean bound, whatever this run's is
+            weights, prior_bound = load_sac_prior(cfg.finetune.prior, self.signature(obs_dim))
             prior = SquashedGaussianActor(obs_dim, self.action_dim, cfg.sac.hidden, cfg.sac.min_log_std,
-                                          cfg.sac.max_log_std, **net)
+                                          cfg.sac.max_log_std, **net, max_abs_mean=prior_bound)
             load_weights(cfg.finetune.prior, prior, weights)
         ssd = cfg.ssd if cfg.ssd.enabled else None
         if ssd is not None:
@@ -131,7 +145,7 @@ class SACTrainer:
         self.agent = SAC(obs_dim, self.action_dim, cfg.sac, cfg.finetune, prior, self.device, layout=self.layout,
                          ssd=ssd, task_names=task_names, mirror=mirror)
         if cfg.init_from and not resume:
-            self.agent.actor.load_state_dict(load_prior(cfg.init_from, "sac", self.signature(obs_dim)))
+            self.agent.actor.load_state_dict(load_sac_prior(cfg.init_from, self.signature(obs_dim))[0])
         self.buffer = ReplayBuffer(cfg.sac.buffer_size, obs_dim, self.action_dim, self.device, seed=cfg.seed,
                                    map_slice=self.layout.map_slice,
                                    relevance_dim=len(task_names) - 1 if self.agent.ssd is not None else 0)
@@ -178,7 +192,10 @@ class SACTrainer:
 
     def _restore(self, path: str, obs_dim: int) -> None:
         ckpt = load_for_resume(path, "sac")
-        check_architecture(path, ckpt["architecture"], self.signature(obs_dim))
+        signature = self.signature(obs_dim)
+        check_architecture(path, ckpt["architecture"], signature, ignore=(SAC_MEAN_BOUND,))
+        bound_note = mean_bound_resume_note(path, int(ckpt["step"]), ckpt["architecture"].get(SAC_MEAN_BOUND),
+                                            signature.get(SAC_MEAN_BOUND))
         self.agent.load_state_dict(to_device(ckpt["agent"], self.device))
         if ckpt["buffer"] is not None:
             self.buffer.load_state_dict(ckpt["buffer"])
@@ -201,6 +218,8 @@ class SACTrainer:
         if self.vstep < self.total_vsteps:
             print(sac_resume_note(path, self.step, self.update, restored, ckpt["buffer"] is not None,
                                   self.cfg.env.seed + self.vstep), file=sys.stderr)
+            if bound_note:
+                print(bound_note, file=sys.stderr)
 
     # ------------------------------------------------------------------ the loop
     def _summary(self, session_steps: int, elapsed: float, interrupted: str | None, **extra) -> dict:
