@@ -549,17 +549,23 @@ def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_p
     assert "missing: no such segments folder" in capsys.readouterr().err
 
 
-def test_a_diverged_run_is_marked_and_answers_no_forgetting_claim(tmp_path, capsys):
-    from hpd_rearrange.experiments.__main__ import main
+def _spd_and_rl_segments(seg, rl_at_160k: float) -> str:
+    """The prior (68) and SPD / RL scored on Task 1 at 96k (70 / 16) and 160k (69 / rl_at_160k); the RL run's name."""
     from hpd_rearrange.experiments.plan import tab2_run
 
-    seg = tmp_path / "segments"
-    prior = tab1_run("ssd", "task1", 0).name
     spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
-    _fake_result(seg / "step0", prior, "task1", 68, 0)
-    for n, (a, b) in ((96000, (70, 16)), (160000, (69, 0))):
+    _fake_result(seg / "step0", tab1_run("ssd", "task1", 0).name, "task1", 68, 0)
+    for n, (a, b) in ((96000, (70, 16)), (160000, (69, rl_at_160k))):
         _fake_result(seg / f"step{n}", spd, "task1", a, 0)
         _fake_result(seg / f"step{n}", rl, "task1", b, 0)
+    return rl
+
+
+def test_a_diverged_run_is_marked_and_answers_no_forgetting_claim(tmp_path, capsys):
+    from hpd_rearrange.experiments.__main__ import main
+
+    seg = tmp_path / "segments"
+    rl = _spd_and_rl_segments(seg, 0)
     (seg / "diverged.json").write_text(json.dumps({rl: {"step": 120000, "evidence": "its KL ran off."}}))
     assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
     md = (seg / "TRAJECTORY.md").read_text()
@@ -581,15 +587,9 @@ def test_a_run_trained_again_from_before_its_divergence_answers_the_claim_again(
     """diverged.json's `rerun`: the diverged run's scores are archived, the step folders hold the
     rerun's, which are marked ‡ (not †) and answer the claim; a bad rerun entry names its field."""
     from hpd_rearrange.experiments.__main__ import main
-    from hpd_rearrange.experiments.plan import tab2_run
 
     seg = tmp_path / "segments"
-    prior = tab1_run("ssd", "task1", 0).name
-    spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
-    _fake_result(seg / "step0", prior, "task1", 68, 0)
-    for n, (a, b) in ((96000, (70, 16)), (160000, (69, 30))):
-        _fake_result(seg / f"step{n}", spd, "task1", a, 0)
-        _fake_result(seg / f"step{n}", rl, "task1", b, 0)
+    rl = _spd_and_rl_segments(seg, 30)
     _fake_result(seg / "diverged" / "rl_unbounded" / "step160000", rl, "task1", 0, 0)  # the diverged run's score
     entry = {"step": 120000, "evidence": "its KL ran off.",
              "rerun": {"from": 96000, "change": "sac.max_abs_mean=5", "archived": "diverged/rl_unbounded"}}
