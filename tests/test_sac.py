@@ -241,7 +241,7 @@ def test_a_mean_bound_is_carried_by_checkpoint_prior_resume_and_acting_policy(tm
     resumed = tmp_path / "resumed"
     train(load_config(TrainConfig, None, [f"log.run_dir={resumed}", "total_steps=160", "sac.max_abs_mean=0.5"],
                       base=plain_ckpt["config"]), resume=str(plain / "checkpoints" / "last.pt"))
-    assert "sac.max_abs_mean changes from none to ±0.5: from step 80 on" in capsys.readouterr().err
+    assert "changes from none to ±0.5 at step 80; the weights are the checkpoint's" in capsys.readouterr().err
     bounded_ckpt = load_checkpoint(resumed / "checkpoints" / "last.pt")
     assert bounded_ckpt["architecture"]["max_abs_mean"] == 0.5
     # fine-tuning with a bound from the unbounded prior: the prior acts unbounded, the new actor bounded

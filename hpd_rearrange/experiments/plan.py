@@ -34,7 +34,8 @@ from ..contract import MAPMM_SUBSKILLS
 
 # Table II's fine-tunes bound the actor's pre-squash mean (sac.max_abs_mean): the RL fine-tune of
 # seed 0 diverged at ~465k without it, its means running off into tanh's tails (eval/mapmm/
-# table_notes.md). All three methods get the same bound; it was set from their 448k checkpoints on.
+# table_notes.md). All three methods get the same bound (seed 0: RL from its 448k checkpoint,
+# RL&KL and SPD from their 608k ones; later seeds from the start).
 FINETUNE_OVERRIDES = ("sac.max_abs_mean=5",)
 # Settings a run takes from its plan even when it continues from a checkpoint (whose own config it
 # otherwise keeps), so that a bound introduced mid-run holds for every later segment.

@@ -99,9 +99,9 @@ def mean_bound_resume_note(path: str, step: int, saved: float | None, now: float
     if saved == now:
         return None
     show = lambda b: "none" if b is None else f"±{b:g}"  # noqa: E731
-    return (f"resume: {path}: sac.max_abs_mean changes from {show(saved)} to {show(now)}: from step {step} on the "
-            "actor's pre-squash mean is bounded so (the weights are the checkpoint's); the run is no longer the "
-            "one its checkpoint would have continued")
+    return (f"resume: {path}: sac.max_abs_mean (the bound on the actor's pre-squash mean) changes from "
+            f"{show(saved)} to {show(now)} at step {step}; the weights are the checkpoint's, and the run is no "
+            "longer the one its checkpoint would have continued")
 
 
 class SACTrainer:
