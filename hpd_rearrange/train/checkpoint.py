@@ -264,13 +264,14 @@ def policy_weights(path: Path | str, ckpt: dict) -> dict:
     return field(path, ckpt, "model") if ckpt.get("algo") in ("ppo", "bc") else field(path, ckpt, "agent", "actor")
 
 
-def load_prior(path: Path | str, algo: str, signature: dict) -> dict:
+def load_prior(path: Path | str, algo: str, signature: dict, ignore: tuple[str, ...] = (),
+               ckpt: dict | None = None) -> dict:
     """A fine-tuning prior's policy weights (PPO network / SAC actor), checked against this run's
-    architecture `signature`."""
-    ckpt = load_checkpoint(path)
+    architecture `signature` (but for the fields in `ignore`); `ckpt`: the file, already loaded."""
+    ckpt = load_checkpoint(path) if ckpt is None else ckpt
     if not (algo == "ppo" and ckpt.get("algo") == "bc"):  # BC trains the PPO network: it serves as a prior
         require_algo(path, ckpt, algo, f"a {algo.upper()} policy prior is needed")
-    check_architecture(path, field(path, ckpt, "architecture"), signature)
+    check_architecture(path, field(path, ckpt, "architecture"), signature, ignore)
     return policy_weights(path, ckpt)
 
 
@@ -305,10 +306,8 @@ def load_sac_prior(path: Path | str, signature: dict) -> tuple[dict, float | Non
     """A SAC prior's actor weights and its own mean bound, its architecture checked against this
     run's `signature` except for the bound."""
     ckpt = load_checkpoint(path)
-    require_algo(path, ckpt, "sac", "a SAC policy prior is needed")
-    arch = field(path, ckpt, "architecture")
-    check_architecture(path, arch, signature, ignore=(SAC_MEAN_BOUND,))
-    return policy_weights(path, ckpt), sac_mean_bound(path, arch)
+    weights = load_prior(path, "sac", signature, ignore=(SAC_MEAN_BOUND,), ckpt=ckpt)
+    return weights, sac_mean_bound(path, ckpt["architecture"])
 
 
 def load_weights(path: Path | str, module: torch.nn.Module, state: dict) -> None:
