@@ -13,7 +13,7 @@ import time
 import pytest
 import torch
 
-from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, select, tab1_run
+from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, select, tab1_run, tab2_run
 from hpd_rearrange.experiments.queue import Paths, Queue, lock_run, trained
 from hpd_rearrange.experiments.report import build, claims, markdown, write_report
 
@@ -411,7 +411,6 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
     assert doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][0] != doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][1]
     assert "## Notes\n\ntuned nothing" in (tmp_path / "out" / "TABLES.md").read_text()
     # a segment's cells (scored before the runs' budget) say at which step; a finished one does not
-    from hpd_rearrange.experiments.plan import tab2_run
 
     seg = tmp_path / "segment"
     budget = {"total_steps": 1_000_000}
@@ -502,7 +501,6 @@ def test_state_report_means_over_seeds(tmp_path):
 
 def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_path, capsys):
     from hpd_rearrange.experiments.__main__ import main
-    from hpd_rearrange.experiments.plan import tab2_run
     from hpd_rearrange.experiments.segment_report import build as trajectory
     from hpd_rearrange.experiments.segment_report import markdown as trajectory_md
 
@@ -551,7 +549,6 @@ def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_p
 
 def _spd_and_rl_segments(seg, rl_at_160k: float) -> str:
     """The prior (68) and SPD / RL scored on Task 1 at 96k (70 / 16) and 160k (69 / rl_at_160k); the RL run's name."""
-    from hpd_rearrange.experiments.plan import tab2_run
 
     spd, rl = tab2_run("spd", "task1", 0).name, tab2_run("rl", "task1", 0).name
     _fake_result(seg / "step0", tab1_run("ssd", "task1", 0).name, "task1", 68, 0)
@@ -665,7 +662,6 @@ def test_progress_writes_the_curves_of_training_runs_only(tmp_path, capsys):
 def test_table2_fine_tunes_take_the_plans_mean_bound_also_when_they_resume(tmp_path):
     """The mean bound was set on Table II's fine-tunes mid-run: a fresh start and a resume from a
     checkpoint (whose own config lacks it) both train with it; other overrides stay the checkpoint's."""
-    from hpd_rearrange.experiments.plan import tab2_run
     from hpd_rearrange.experiments.queue import Paths, train_command
 
     paths = Paths(tmp_path / "runs", tmp_path / "results")
@@ -678,3 +674,21 @@ def test_table2_fine_tunes_take_the_plans_mean_bound_also_when_they_resume(tmp_p
         resumed = train_command(paths, run)
         assert "--resume" in resumed and "sac.max_abs_mean=5" in resumed
         assert not [a for a in resumed if a.startswith(("finetune.", "seed=", "mapmm.seed="))]
+
+
+def test_the_forgetting_claim_is_answered_only_where_the_prior_has_points_to_lose(tmp_path):
+    results = tmp_path / "results"
+    _fake_result(results, tab1_run("ssd", "task1", 0).name, "task1", 70, 0)
+    _fake_result(results, tab2_run("spd", "task1", 0).name, "task1", 68, 0)
+    _fake_result(results, tab2_run("rl", "task1", 0).name, "task1", 40, 0)
+    lines = claims(build(results, [0]))
+    assert any("SPD keeps Task 1's TCR within 5 points while RL fine-tuning loses ≥ 10: **yes** — Task 1 TCR: "
+               "task-specific 70, after SPD 68, after RL 40" in x for x in lines), lines
+    assert any("SPD keeps Task 2's TCR" in x and "not measured yet" in x for x in lines), lines
+    # a Task 2 prior that completes nothing leaves RL nothing to forget: neither yes nor no
+    _fake_result(results, tab1_run("ssd", "task2", 0).name, "task2", 0, 0)
+    _fake_result(results, tab2_run("spd", "task2", 0).name, "task2", 0, 0)
+    _fake_result(results, tab2_run("rl", "task2", 0).name, "task2", 0, 0)
+    line = next(x for x in claims(build(results, [0])) if "SPD keeps Task 2's TCR" in x)
+    assert line == ("- SPD keeps Task 2's TCR within 5 points while RL fine-tuning loses ≥ 10: not testable — the "
+                    "task-specific policy's Task 2 TCR is 0, so RL fine-tuning has no 10 points to lose (seeds: 1)")

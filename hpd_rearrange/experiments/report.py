@@ -190,8 +190,9 @@ def claims(t: dict) -> list[str]:
     """The paper's claims, answered by our numbers where they exist, with the seeds behind each."""
     lines = []
 
-    def answer(ok: bool | None, text: str, detail: str) -> None:
-        verdict = "not measured yet" if ok is None else ("**yes**" if ok else "**no**")
+    def answer(ok: bool | str | None, text: str, detail: str) -> None:
+        # a str is a verdict of its own, e.g. why the claim cannot be tested on these numbers
+        verdict = ok if isinstance(ok, str) else "not measured yet" if ok is None else ("**yes**" if ok else "**no**")
         lines.append(f"- {text}: {verdict}{' — ' + detail if detail else ''}")
 
     for task in TASKS:
@@ -213,7 +214,12 @@ def claims(t: dict) -> list[str]:
         spd = t["tab2"][f"N²M² + SSD ({task_label(src)}) + SPD ({task_label(OTHER[src])})"][src]
         rl = t["tab2"][f"N²M² + SSD ({task_label(src)}) + RL ({task_label(OTHER[src])})"][src]
         ok, detail = None, ""
-        if own and spd and rl:
+        if own and _mean(own, "TCR") < 10:
+            # nothing to forget: RL fine-tuning cannot lose 10 points of a TCR below 10
+            ok = "not testable"
+            detail = (f"the task-specific policy's {task_label(src)} TCR is {_mean(own, 'TCR'):.0f}, so RL "
+                      f"fine-tuning has no 10 points to lose{_seeds(own)}")
+        elif own and spd and rl:
             ok = (_mean(own, "TCR") - _mean(spd, "TCR") <= 5) and (_mean(own, "TCR") - _mean(rl, "TCR") >= 10)
             detail = (f"{task_label(src)} TCR: task-specific {_mean(own, 'TCR'):.0f}, after SPD "
                       f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}{_seeds(own, spd, rl)}")
