@@ -531,6 +531,14 @@ def test_segment_trajectory_starts_at_the_prior_and_follows_each_fine_tune(tmp_p
             "96k **yes** (SPD 70, RL 3).") in md
     _fake_result(seg / "step160000", rl, "task1", 60, 0)  # RL keeps Task 1 too: the claim fails there
     assert "96k **yes** (SPD 70, RL 3); 160k **no** (SPD 66, RL 60)." in trajectory_md(trajectory(seg, [0]))
+    # a Task 2 prior at TCR 0 leaves RL nothing to lose: the claim in that direction is not testable
+    seg2 = tmp_path / "segments_task2"
+    spd2, rl2 = tab2_run("spd", "task2", 0).name, tab2_run("rl", "task2", 0).name
+    _fake_result(seg2 / "step0", tab1_run("ssd", "task2", 0).name, "task2", 0, 0)
+    _fake_result(seg2 / "step96000", spd2, "task2", 0, 0)
+    _fake_result(seg2 / "step96000", rl2, "task2", 0, 0)
+    assert ("- SPD keeps Task 2's TCR within 5 points of the prior (0) while RL fine-tuning loses ≥ 10: not "
+            "testable — RL fine-tuning has no 10 points to lose.") in trajectory_md(trajectory(seg2, [0]))
     (seg / "step160000" / rl / "task1.json").unlink()
     assert main(["report", "segments", "--results", str(seg), "--seeds", "1"]) == 0
     assert (seg / "trajectory.png").stat().st_size > 1000

@@ -186,6 +186,17 @@ def _by_seed(a: dict, b: dict) -> str:
     return f"; TCR/PSR by seed: {pairs} (ahead on both in {ahead} of {len(shared)})"
 
 
+def nothing_to_forget(prior_tcr: float) -> bool:
+    """A prior below 10 TCR leaves RL fine-tuning no 10 points to lose: Table II's forgetting claim
+    is not testable on it (neither yes nor no)."""
+    return prior_tcr < 10
+
+
+def forgetting_holds(prior_tcr: float, spd_tcr: float, rl_tcr: float) -> bool:
+    """Table II's claim on the prior's task: SPD within 5 TCR points of the prior, RL ≥ 10 below it."""
+    return prior_tcr - spd_tcr <= 5 and prior_tcr - rl_tcr >= 10
+
+
 def claims(t: dict) -> list[str]:
     """The paper's claims, answered by our numbers where they exist, with the seeds behind each."""
     lines = []
@@ -214,13 +225,12 @@ def claims(t: dict) -> list[str]:
         spd = t["tab2"][f"N²M² + SSD ({task_label(src)}) + SPD ({task_label(OTHER[src])})"][src]
         rl = t["tab2"][f"N²M² + SSD ({task_label(src)}) + RL ({task_label(OTHER[src])})"][src]
         ok, detail = None, ""
-        if own and _mean(own, "TCR") < 10:
-            # nothing to forget: RL fine-tuning cannot lose 10 points of a TCR below 10
+        if own and nothing_to_forget(_mean(own, "TCR")):
             ok = "not testable"
             detail = (f"the task-specific policy's {task_label(src)} TCR is {_mean(own, 'TCR'):.0f}, so RL "
                       f"fine-tuning has no 10 points to lose{_seeds(own)}")
         elif own and spd and rl:
-            ok = (_mean(own, "TCR") - _mean(spd, "TCR") <= 5) and (_mean(own, "TCR") - _mean(rl, "TCR") >= 10)
+            ok = forgetting_holds(_mean(own, "TCR"), _mean(spd, "TCR"), _mean(rl, "TCR"))
             detail = (f"{task_label(src)} TCR: task-specific {_mean(own, 'TCR'):.0f}, after SPD "
                       f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}{_seeds(own, spd, rl)}")
         answer(ok, f"SPD keeps {task_label(src)}'s TCR within 5 points while RL fine-tuning loses ≥ 10", detail)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from ..io_utils import atomic_write_text, save_figure
 from .plan import FINETUNE, OTHER, TASKS, tab1_run, tab2_run
-from .report import PAPER_TAB2, SEEDS_PER_CELL, cell, task_label
+from .report import PAPER_TAB2, SEEDS_PER_CELL, cell, forgetting_holds, nothing_to_forget, task_label
 
 COMMAND = "python -m hpd_rearrange.experiments report segments"
 STEP_DIR = re.compile(r"step(\d+)")
@@ -150,7 +150,8 @@ def _kstep(n: int) -> str:
 def claim(t: dict, source: str, diverged: dict[str, dict] | None = None) -> str | None:
     """Table II's claim on the source task, answered at every step where the prior (step 0), SPD and
     RL fine-tuning are all scored on it: SPD within 5 TCR points of the prior, RL ≥ 10 below it;
-    not answered at a step where either's run had diverged. None when no step has all three."""
+    not answered at a step where either's run had diverged, nor at all where the prior has no 10
+    points to lose (`nothing_to_forget`). None when no step has all three."""
     diverged = diverged or {}
     rows = {m: t.get(row_label(m, source)) for m in ("spd", "rl")}
     if not all(rows.values()):
@@ -162,19 +163,23 @@ def claim(t: dict, source: str, diverged: dict[str, dict] | None = None) -> str 
     def tcr(c: dict) -> float:
         return c["summary"]["TCR"]["mean"]
 
+    steps = sorted(set(spd) & set(rl) - {0})
+    if not steps:
+        return None
     prior = tcr(spd[0])
+    if nothing_to_forget(prior):
+        return (f"- SPD keeps {task_label(source)}'s TCR within 5 points of the prior ({prior:.0f}) while RL "
+                "fine-tuning loses ≥ 10: not testable — RL fine-tuning has no 10 points to lose.")
     parts = []
-    for n in sorted(set(spd) & set(rl) - {0}):
+    for n in steps:
         mark = {m: " ‡" if rerun_before(c, n, diverged) else "" for m, c in (("spd", spd[n]), ("rl", rl[n]))}
         scores = f"SPD {tcr(spd[n]):.0f}{mark['spd']}, RL {tcr(rl[n]):.0f}{mark['rl']}"
         gone = diverged_before(spd[n], n, diverged) + diverged_before(rl[n], n, diverged)
         if gone:
             parts.append(f"{_kstep(n)} **not answered** ({scores}; diverged: {', '.join(gone)})")
             continue
-        ok = prior - tcr(spd[n]) <= 5 and prior - tcr(rl[n]) >= 10
+        ok = forgetting_holds(prior, tcr(spd[n]), tcr(rl[n]))
         parts.append(f"{_kstep(n)} {'**yes**' if ok else '**no**'} ({scores})")
-    if not parts:
-        return None
     return (f"- SPD keeps {task_label(source)}'s TCR within 5 points of the prior ({prior:.0f}) while RL fine-tuning "
             f"loses ≥ 10: " + "; ".join(parts) + ".")
 
