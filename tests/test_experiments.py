@@ -700,3 +700,29 @@ def test_the_forgetting_claim_is_answered_only_where_the_prior_has_points_to_los
     line = next(x for x in claims(build(results, [0])) if "SPD keeps Task 2's TCR" in x)
     assert line == ("- SPD keeps Task 2's TCR within 5 points while RL fine-tuning loses ≥ 10: not testable — the "
                     "task-specific policy's Task 2 TCR is 0, so RL fine-tuning has no 10 points to lose (seeds: 1)")
+
+
+def test_runs_stopped_part_way_go_on_before_runs_from_zero(tmp_path, monkeypatch):
+    """A queue restarted with one slot resumes the run that has a checkpoint before it starts the
+    runs ahead of it in the plan from zero, and a fine-tune still waits for its prior."""
+    from hpd_rearrange.experiments import queue
+
+    first = RunSpec("first_s0", "mapmm_task1_ssd", (), 0, ("task1",))
+    prior = RunSpec("prior_s0", "mapmm_task1_ssd", (), 0, ("task1",))
+    tune = RunSpec("tune_s0", "mapmm_task1_ssd", (), 0, ("task1",), prior="prior_s0")
+    halfway = RunSpec("halfway_s0", "mapmm_task1_ssd", (), 0, ("task1",))
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    for run in (tune, halfway):  # both stopped part-way; the fine-tune's prior is not trained yet
+        (paths.run_dir(run) / "checkpoints").mkdir(parents=True)
+        paths.checkpoint(run).write_bytes(b"x")
+        (paths.run_dir(run) / "summary.json").write_text(json.dumps({"steps": 4, "total_steps": 8}))
+    _fake_trainings(monkeypatch, {r.name: 0.0 for r in (first, prior, tune, halfway)})
+    started = []
+    command = queue.train_command
+    monkeypatch.setattr(queue, "train_command",
+                        lambda paths, run, **kw: started.append(run.name) or command(paths, run, **kw))
+    monkeypatch.setattr(queue, "evaluate", lambda paths, run, label, **kw: _write_scores(paths, run))
+    monkeypatch.setattr(Queue, "_keep_policy", lambda self, run: None)  # the fake checkpoints hold no actor
+    with open(os.devnull, "w") as f:
+        assert Queue([first, prior, tune, halfway], paths, {}, parallel=1, log=f).run() == 0
+    assert started == ["halfway_s0", "first_s0", "prior_s0", "tune_s0"]

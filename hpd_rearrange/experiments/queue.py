@@ -16,7 +16,8 @@ its fine-tunes start from its checkpoint where that is here, else from the polic
 prior with neither (one finished before policy files were kept) is trained again (same config
 and seed), its new checkpoint scored beside the kept results into <results>/<run>/reproduction.json
 (the kept records are not overwritten).
-Runs with a prior (Table II) start once the prior's training is done. Up to `parallel` jobs run
+Runs with a prior (Table II) start once the prior's training is done; runs stopped part-way (a
+checkpoint in their folder) go on before runs that start from zero. Up to `parallel` jobs run
 at once — a training (its own process with one torch thread) or a scoring (its `eval` processes,
 watched from a thread), so a run being scored neither stalls the others' trainings nor keeps a
 free slot from the next run. A run being trained or scored holds
@@ -416,7 +417,7 @@ class Queue:
                     self._say(f"{name}: training exited {p.returncode}; see {self.paths.run_dir(run)}/train.log")
                     continue
                 self._score_later(run, segment=False)
-            for run in list(pending):
+            for run in self._start_order(pending):
                 if run.prior in stopped:  # its prior is short of its budget: a later queue goes on
                     pending.remove(run)
                     waiting.add(run.name)
@@ -457,6 +458,13 @@ class Queue:
         if failed:
             self._say(f"failed: {', '.join(sorted(failed))}")
         return 1 if failed or busy else 0
+
+    def _start_order(self, pending: list[RunSpec]) -> list[RunSpec]:
+        """The pending runs in plan order, those stopped part-way (a checkpoint in their folder)
+        first: work in progress finishes, and its results are stored, before new runs take the
+        slots (a queue restarted with fewer slots than it stopped with would otherwise leave a
+        half-trained run waiting behind fresh ones)."""
+        return sorted(pending, key=lambda r: not self.paths.checkpoint(r).is_file())
 
     def _stopped_here(self, run: RunSpec) -> bool:
         """Whether the run's training ended its session at this queue's segment end (--stop-at)."""
