@@ -286,7 +286,7 @@ def _fake_trainings(monkeypatch, seconds: dict[str, float]) -> None:
     scheduling without the learner."""
     from hpd_rearrange.experiments import queue
 
-    def command(paths, run, python=sys.executable, stop_at=None):
+    def command(paths, run, python=sys.executable, stop_at=None, threads=None):
         code = (f"import json, pathlib, time; time.sleep({seconds[run.name]}); d = pathlib.Path({str(paths.run_dir(run))!r}); "
                 "(d / 'checkpoints').mkdir(parents=True, exist_ok=True); (d / 'checkpoints' / 'last.pt').write_bytes(b'x'); "
                 "(d / 'summary.json').write_text(json.dumps({'steps': 8, 'total_steps': 8}))")
@@ -618,10 +618,11 @@ def test_a_run_trained_again_from_before_its_divergence_answers_the_claim_again(
 def test_a_cell_refuses_to_pool_seeds_trained_with_different_configs(tmp_path):
     results = tmp_path / "results"
     cfg = {"sac": {"updates_per_step": 8.0, "lr": 1e-4}, "mapmm": {"seed": 0}, "log": {"run_dir": "a"}}
-    _fake_result(results, tab1_run("ssd", "task2", 0).name, "task2", 10, 0, config=cfg)
-    # other seeds, run folders and priors, and a field the older run lacks, are not differences
+    _fake_result(results, tab1_run("ssd", "task2", 0).name, "task2", 10, 0, config={**cfg, "torch_threads": 1})
+    # other seeds, run folders and priors, execution settings, and a field the older run lacks, are not differences
     _fake_result(results, tab1_run("ssd", "task2", 1).name, "task2", 20, 0,
-                 config={**cfg, "mapmm": {"seed": 1}, "log": {"run_dir": "b"}, "bc": {"new_field": 1}})
+                 config={**cfg, "mapmm": {"seed": 1}, "log": {"run_dir": "b"}, "bc": {"new_field": 1},
+                         "torch_threads": 2, "device": "cuda"})
     assert build(results, [0, 1])["tab1"]["N²M² + SSD"]["task2"]["seeds"] == 2
     _fake_result(results, tab1_run("ssd", "task2", 2).name, "task2", 30, 0,
                  config={**cfg, "sac": {"updates_per_step": 4.0, "lr": 1e-4}})
@@ -682,6 +683,33 @@ def test_table2_fine_tunes_take_the_plans_mean_bound_also_when_they_resume(tmp_p
         resumed = train_command(paths, run)
         assert "--resume" in resumed and "sac.max_abs_mean=5" in resumed
         assert not [a for a in resumed if a.startswith(("finetune.", "seed=", "mapmm.seed="))]
+        assert not [a for a in fresh + resumed if a.startswith("torch_threads=")]  # the config's unless asked
+
+
+def test_threads_reach_every_training_the_queue_starts_or_resumes(tmp_path, monkeypatch):
+    """`run --threads N` gives each training N torch threads, on a fresh start and on a resume (an
+    execution setting: a run may resume with more threads than it started with)."""
+    from hpd_rearrange.experiments import queue
+    from hpd_rearrange.experiments.__main__ import main
+    from hpd_rearrange.experiments.queue import Paths, train_command
+
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    run = tab2_run("spd", "task1", 0)
+    assert train_command(paths, run, threads=2)[-1] == "torch_threads=2"
+    paths.checkpoint(run).parent.mkdir(parents=True)
+    paths.checkpoint(run).write_bytes(b"x")
+    resumed = train_command(paths, run, threads=2)
+    assert "--resume" in resumed and resumed[-1] == "torch_threads=2"
+    seen = {}
+
+    def run_queue(self):
+        seen["threads"] = self.threads
+        return 0
+
+    monkeypatch.setattr(queue.Queue, "run", run_queue)
+    args = ["run", "tab1", "--seeds", "1", "--root", str(tmp_path / "runs"), "--results", str(tmp_path / "results")]
+    assert main([*args, "--threads", "2"]) == 0 and seen == {"threads": 2}
+    assert main(args) == 0 and seen == {"threads": None}
 
 
 def test_the_forgetting_claim_is_answered_only_where_the_prior_has_points_to_lose(tmp_path):

@@ -71,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seeds", type=positive_int, default=3)
     r.add_argument("--parallel", type=positive_int, default=1,
                    help="jobs at once: trainings and scorings of trained runs (one per core)")
+    r.add_argument("--threads", type=positive_int, default=None,
+                   help="torch threads per training (default: the config's, 1); e.g. one run on two cores: "
+                        "--parallel 1 --threads 2")
     r.add_argument("--resume", action="store_true", help="(the default) continue stopped runs")
     r.add_argument("--root", default="runs/experiments")
     r.add_argument("--results", default=None, help="default: eval/mapmm/results")
@@ -161,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.segments:
             raise ValueError(f"--segments {args.segments}: only with --stop-at")
         return Queue(runs, paths, _labels(runs), parallel=args.parallel, priors=priors, stop_at=args.stop_at,
-                     segments=segments).run()
+                     segments=segments, threads=args.threads).run()
     except ValueError as e:
         return cli_error(e)
 

@@ -116,16 +116,22 @@ def evaluated(paths: Paths, run: RunSpec) -> bool:
     return all(paths.result(run, t).is_file() for t in run.eval_tasks) and paths.curve(run).is_file()
 
 
-def train_command(paths: Paths, run: RunSpec, python: str = sys.executable, stop_at: int | None = None) -> list[str]:
+def train_command(paths: Paths, run: RunSpec, python: str = sys.executable, stop_at: int | None = None,
+                  threads: int | None = None) -> list[str]:
+    """The training's command line: a new run from its config, or a resume of its checkpoint.
+    `threads`: torch threads of the training (None: the config's, 1), an execution setting that
+    may change from one resume to the next (the report does not tell runs apart by it)."""
     prior = str(paths.prior_of(run.prior)) if run.prior else None
     over = run.train_overrides(str(paths.run_dir(run)), prior)
     segment = ["--stop-at", str(stop_at)] if stop_at is not None else []
+    execution = [f"torch_threads={threads}"] if threads is not None else []
     if paths.checkpoint(run).is_file():
         # the checkpoint's own config; the run folder, progress bar and the plan's resume settings as
         # this queue wants them
         keep = [o for o in over if o.startswith(("log.run_dir=", "log.progress=", *PLAN_WINS_ON_RESUME))]
-        return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *segment, *keep]
-    return [python, "-m", "hpd_rearrange.train", "--config", run.config, *segment, *over]
+        return [python, "-m", "hpd_rearrange.train", "--resume", str(paths.checkpoint(run)), *segment, *keep,
+                *execution]
+    return [python, "-m", "hpd_rearrange.train", "--config", run.config, *segment, *over, *execution]
 
 
 def checkpoint_step(paths: Paths, run: RunSpec) -> int:
@@ -273,6 +279,7 @@ class Queue:
     # may not hold the fine-tunes): each keeps its policy file once trained. None: from `runs`.
     priors: set[str] | None = None
     stop_at: int | None = None  # segments: stop each training at this env step and score it there
+    threads: int | None = None  # torch threads per training (None: the config's, 1)
     segments: Path | None = None  # where segment scores go (needed with stop_at)
     log: object = sys.stderr
     _procs: dict[str, subprocess.Popen] = field(default_factory=dict)  # trainings
@@ -487,7 +494,7 @@ class Queue:
                  started=self._watch)
 
     def _start(self, run: RunSpec) -> None:
-        cmd = train_command(self.paths, run, stop_at=self.stop_at)
+        cmd = train_command(self.paths, run, stop_at=self.stop_at, threads=self.threads)
         self.paths.run_dir(run).mkdir(parents=True, exist_ok=True)
         log = open(self.paths.run_dir(run) / "train.log", "a")  # noqa: SIM115 (closed with the process)
         self._say(f"{run.name}: {'resume' if '--resume' in cmd else 'start'}: {' '.join(cmd[1:])}")

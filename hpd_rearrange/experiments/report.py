@@ -65,15 +65,20 @@ def _load(results: Path, run: str, task: str) -> dict | None:
 
 # Config fields that differ between the seeds of one cell by design.
 PER_SEED_FIELDS = ("seed", "mapmm.seed", "env.seed", "finetune.prior")
+# Where and how a run was executed, not what was trained: they may differ between the seeds of a
+# cell, and between the resumes of one run (`experiments run --threads`). Like a change of CPU,
+# they change floating-point paths, not the experiment.
+EXECUTION_FIELDS = ("torch_threads", "device")
 
 
 def config_differences(a: dict, b: dict) -> list[tuple[str, object, object]]:
     """(dotted field, value in a, value in b) for the fields set in both training configs to
-    different values, apart from the per-seed ones and `log.*` (a field only one has was added to
-    the code between the runs)."""
+    different values, apart from the per-seed ones, the execution ones and `log.*` (a field only one
+    has was added to the code between the runs)."""
     fa, fb = flatten_dict(a), flatten_dict(b)
+    ignored = PER_SEED_FIELDS + EXECUTION_FIELDS
     return [(k, fa[k], fb[k]) for k in sorted(fa.keys() & fb.keys())
-            if fa[k] != fb[k] and k not in PER_SEED_FIELDS and not k.startswith("log.")]
+            if fa[k] != fb[k] and k not in ignored and not k.startswith("log.")]
 
 
 def cell(results: Path, specs: list[RunSpec], task: str) -> dict | None:
