@@ -227,8 +227,9 @@ def test_a_mean_bound_clamps_only_beyond_it_and_counts_the_means_it_holds():
 
 def test_a_mean_bound_is_carried_by_checkpoint_prior_resume_and_acting_policy(tmp_path, capsys):
     """The bound is part of the actor: in the checkpoint's architecture (only when set, so unbounded
-    checkpoints keep their signature), used by the acting policy; a prior keeps its own bound; a
-    resume may set one on an unbounded run and says so."""
+    checkpoints keep their signature), used by the acting policy; a fine-tune reads its prior with the
+    tighter of the two bounds, so it starts equal to it; a resume may set one on an unbounded run and
+    says so."""
     from hpd_rearrange.train.checkpoint import load_sac_actor
 
     plain = tmp_path / "plain"
@@ -244,13 +245,31 @@ def test_a_mean_bound_is_carried_by_checkpoint_prior_resume_and_acting_policy(tm
     assert "changes from none to ±0.5 at step 80; the weights are the checkpoint's" in capsys.readouterr().err
     bounded_ckpt = load_checkpoint(resumed / "checkpoints" / "last.pt")
     assert bounded_ckpt["architecture"]["max_abs_mean"] == 0.5
-    # fine-tuning with a bound from the unbounded prior: the prior acts unbounded, the new actor bounded
-    from hpd_rearrange.train.sac_trainer import SACTrainer
+    # fine-tuning with a bound from the unbounded prior: the prior is read under the run's bound too,
+    # so where the prior's mean is past the bound the fine-tune still starts equal to it (SPD's log π
+    # and RL&KL's KL see no gap at step 0; read unbounded, the prior would put log π ≈ −1e4 there)
+    from hpd_rearrange.policy import distributions as D
+    from hpd_rearrange.train.sac_trainer import SACTrainer, tighter_bound
 
-    trainer = SACTrainer(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={tmp_path / 'spd'}",
-                                                         "finetune.method=spd", "sac.max_abs_mean=0.5",
-                                                         f"finetune.prior={plain / 'checkpoints' / 'last.pt'}"]))
-    assert trainer.agent.prior.max_abs_mean is None and trainer.agent.actor.max_abs_mean == 0.5
+    assert [tighter_bound(*b) for b in ((None, None), (None, 5.0), (3.0, None), (3.0, 5.0))] == [None, 5.0, 3.0, 3.0]
+    for method in ("spd", "rl_kl"):
+        trainer = SACTrainer(load_config(TrainConfig, None, [*SAC_TINY, f"log.run_dir={tmp_path / method}",
+                                                             f"finetune.method={method}", "sac.max_abs_mean=0.5",
+                                                             f"finetune.prior={plain / 'checkpoints' / 'last.pt'}"]))
+        prior, new = trainer.agent.prior, trainer.agent.actor
+        assert prior.max_abs_mean == 0.5 and new.max_abs_mean == 0.5
+        with torch.no_grad():
+            for net in (prior, new):  # a prior saturated in tanh's tails (mean 9, σ ≈ 0.14 in every state)
+                net.mean.weight.zero_()
+                net.mean.bias.fill_(9.0)
+                net.log_std.weight.zero_()
+                net.log_std.bias.fill_(-2.0)
+            obs = torch.zeros(64, new.encoder.layout.dim)
+            _, u, log_new = new.sample(obs)
+            assert torch.allclose(prior.log_prob_pre_squash(obs, u), log_new)
+            assert float(D.kl(*new.dist(obs), *prior.dist(obs)).abs().max()) == 0.0
+            prior.max_abs_mean = None  # read as it was trained: the fine-tune's own actions are far off
+            assert float(prior.log_prob_pre_squash(obs, u).max()) < -100.0
     # the acting policy of the bounded checkpoint acts with its bound
     space, action_dim = trainer.env.single_observation_space, trainer.action_dim
     actor, _ = load_sac_actor(resumed / "checkpoints" / "last.pt", space, action_dim)

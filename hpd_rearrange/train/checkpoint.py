@@ -287,8 +287,9 @@ def check_architecture(path: Path | str, saved: dict, expected: dict, ignore: tu
 
 
 # A SAC actor's bound on its pre-squash mean (`sac.max_abs_mean`): in the architecture only when set,
-# so the checkpoints of earlier, unbounded runs keep their signature. A prior acts with its own bound
-# and a resume may set one, so these comparisons leave the field out (see `sac_mean_bound`).
+# so the checkpoints of earlier, unbounded runs keep their signature. A prior is read with the
+# tighter of its own bound and the fine-tune's (`sac_trainer.tighter_bound`) and a resume may set one,
+# so these comparisons leave the field out (see `sac_mean_bound`).
 SAC_MEAN_BOUND = "max_abs_mean"
 
 

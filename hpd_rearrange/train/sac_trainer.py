@@ -104,6 +104,21 @@ def mean_bound_resume_note(path: str, step: int, saved: float | None, now: float
             "longer the one its checkpoint would have continued")
 
 
+def tighter_bound(a: float | None, b: float | None) -> float | None:
+    """The tighter of two bounds on the pre-squash mean (None: unbounded).
+
+    A fine-tune reads its prior through that of the prior's own and the run's: the new actor starts
+    as the prior's weights under the run's bound, so the prior it is compared with (SPD's log π,
+    RL&KL's KL) is the one it can represent, equal to it at step 0. An unbounded prior whose mean
+    is at 15 in some state would give the fine-tune's actions there, held at 5, a log-density of
+    −10²…−10⁴ (the pre-squash Gaussian is narrow), though tanh 5 = 0.99991 and tanh 15 ≈ 1 are
+    the same action to the robot: SPD's critic targets and RL&KL's KL would be dominated by states
+    where nothing can be changed."""
+    if a is None:
+        return b
+    return a if b is None else min(a, b)
+
+
 class SACTrainer:
     def __init__(self, cfg: TrainConfig, resume: str | None = None):
         self.cfg = cfg
@@ -128,10 +143,10 @@ class SACTrainer:
         prior = None
         net = cfg.sac.net_kwargs(self.layout)
         if cfg.finetune.active:
-            # the prior acts with its own mean bound, whatever this run's is
             weights, prior_bound = load_sac_prior(cfg.finetune.prior, self.signature(obs_dim))
             prior = SquashedGaussianActor(obs_dim, self.action_dim, cfg.sac.hidden, cfg.sac.min_log_std,
-                                          cfg.sac.max_log_std, **net, max_abs_mean=prior_bound)
+                                          cfg.sac.max_log_std, **net,
+                                          max_abs_mean=tighter_bound(prior_bound, cfg.sac.max_abs_mean))
             load_weights(cfg.finetune.prior, prior, weights)
         ssd = cfg.ssd if cfg.ssd.enabled else None
         if ssd is not None:
