@@ -18,7 +18,7 @@ and seed), its new checkpoint scored beside the kept results into <results>/<run
 (the kept records are not overwritten).
 Runs with a prior (Table II) start once the prior's training is done; runs stopped part-way (a
 checkpoint in their folder) go on before runs that start from zero. Up to `parallel` jobs run
-at once — a training (its own process with one torch thread) or a scoring (its `eval` processes,
+at once — a training (its own process, one torch thread unless `threads` says more) or a scoring (its `eval` processes,
 watched from a thread), so a run being scored neither stalls the others' trainings nor keeps a
 free slot from the next run. A run being trained or scored holds
 an exclusive lock on <root>/<run>/queue.lock (inherited by its training process, so it outlives a
