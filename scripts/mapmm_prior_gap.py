@@ -63,8 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     if trainer.buffer.size == 0:
         print(f"{args.checkpoint}: its replay buffer is empty (saved with sac.checkpoint_buffer=false?)", file=sys.stderr)
         return 2
+    # `run`: the prior as the trainer reads it (`sac_trainer.tighter_bound`); `none`: without a bound
     actor, prior = trainer.agent.actor, copy.deepcopy(trainer.agent.prior)
-    prior.max_abs_mean = None if args.prior_bound == "none" else actor.max_abs_mean
+    if args.prior_bound == "none":
+        prior.max_abs_mean = None
     bounded = copy.deepcopy(trainer.agent.prior)
     bounded.max_abs_mean = actor.max_abs_mean
     torch.manual_seed(args.seed)
