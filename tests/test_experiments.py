@@ -15,7 +15,14 @@ import torch
 
 from hpd_rearrange.experiments.plan import FINETUNE, RunSpec, plan, select, tab1_run, tab2_run
 from hpd_rearrange.experiments.queue import Paths, Queue, lock_run, trained
-from hpd_rearrange.experiments.report import build, claims, markdown, write_report
+from hpd_rearrange.experiments.report import (
+    build,
+    claims,
+    markdown,
+    mean_curve,
+    plot_finetune_curves,
+    write_report,
+)
 
 TINY = ("mapmm.tasks={main: 2, navigate: 1, pick: 1}", "ssd.subskills=[navigate, pick]", "sac.hidden=[16]",
         "sac.map_channels=[2, 2, 2]", "sac.map_features=8", "sac.batch_size=16", "sac.learning_starts=32",
@@ -409,7 +416,11 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
     assert (tmp_path / "out" / "curves.png").stat().st_size > 1000
     doc = json.loads((tmp_path / "out" / "tables.json").read_text())
     assert doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][0] != doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][1]
-    assert "## Notes\n\ntuned nothing" in (tmp_path / "out" / "TABLES.md").read_text()
+    md = (tmp_path / "out" / "TABLES.md").read_text()
+    assert "## Notes\n\ntuned nothing" in md
+    # Table I's figure is linked; Table II has no fine-tune yet, so no figure and no link
+    assert "Training curves: [curves.png](curves.png)" in md and "curves_tab2" not in md
+    assert not (tmp_path / "out" / "curves_tab2.png").exists()
     # a segment's cells (scored before the runs' budget) say at which step; a finished one does not
 
     seg = tmp_path / "segment"
@@ -421,6 +432,24 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
            "| 70 ± 0 |" in md
     assert "| N²M² + SSD (Task 1) + RL (Task 2) (1 seed) | 0.00 ± 0.00 | 0.00 ± 0.00 | 40 ± 0 |" in md
     assert "Regenerate with `python -m hpd_rearrange.experiments report --results seg`." in md
+
+
+def test_mean_curve_pools_seeds_and_skips_points_without_a_rate():
+    cs = [{"step": [10, 20, 30, 40], "success": {"main": [None, None, 0.2, 0.4]}},
+          {"step": [10, 20, 30], "success": {"main": [None, 0.0, 0.6]}}]
+    steps, mu, sd = mean_curve(cs, "success")
+    assert steps.tolist() == [20, 30]  # cut to the shorter run; step 10 has no rate in either seed
+    assert mu.tolist() == pytest.approx([0.0, 0.4]) and sd.tolist() == pytest.approx([0.0, 0.2])
+    steps, mu, sd = mean_curve([{"step": [10], "success": {}}], "success")  # a task never logged
+    assert steps.size == mu.size == sd.size == 0
+
+
+def test_finetune_figure_needs_a_fine_tune_not_only_its_reference(tmp_path):
+    results = tmp_path / "results"
+    _fake_result(results, tab1_run("ssd", "task1", 0).name, "task1", 60, 0)
+    assert not plot_finetune_curves(results, [0], tmp_path / "f.png") and not (tmp_path / "f.png").exists()
+    _fake_result(results, tab2_run("spd", "task2", 0).name, "task1", 30, 0)
+    assert plot_finetune_curves(results, [0], tmp_path / "f.png") and (tmp_path / "f.png").stat().st_size > 1000
 
 
 def test_state_controls_plan_isolates_one_thing_per_control():

@@ -125,11 +125,13 @@ def main(argv: list[str] | None = None) -> int:
             command = REPORT_COMMAND + (
                 f" --seeds {args.seeds}" if args.seeds != 3 else "") + (
                 f" --results {args.results}" if args.results else "") + (f" --out {args.out}" if args.out else "")
-            curves = out / "curves.png"
-            curves.unlink(missing_ok=True)  # drawn again below, if there are Table I curves to draw
+            figures = [out / "curves.png", out / "curves_tab2.png"]
+            for f in figures:
+                f.unlink(missing_ok=True)  # drawn again below, if there are curves to draw
             write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "", command)
-            drawn = f" and {curves}" if curves.is_file() else " (no Table I training curves to draw)"
-            print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'}{drawn}")
+            drawn = [str(f) for f in figures if f.is_file()]
+            print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'}"
+                  + (f" and {', '.join(drawn)}" if drawn else " (no training curves to draw)"))
             return 0
         from .queue import Paths, Queue, evaluated, trained, write_progress
 

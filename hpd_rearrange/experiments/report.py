@@ -4,8 +4,9 @@ Reads only <results> (eval/mapmm/results/<run>/<task>.json and curve.json, writt
 so the tables regenerate without any checkpoint. Writes <out>/TABLES.md (the paper's layout, our
 rows beside the paper's, which come from a different robot — Husky + UR5 — and simulator —
 Gazebo), <out>/tables.json (per cell: the summary, the seeds and runs it pools, each run's config
-hash and code version) and <out>/curves.png (Table I's methods: main-task training success and IK
-failures per episode, mean ± std over seeds). A cell with fewer than 3 seeds says how many.
+hash and code version), <out>/curves.png (Table I's methods: main-task training success and IK
+failures per episode, mean ± std over seeds) and <out>/curves_tab2.png (Table II's fine-tunes:
+the new task's training success and return). A cell with fewer than 3 seeds says how many.
 """
 
 from __future__ import annotations
@@ -248,20 +249,26 @@ def claims(t: dict) -> list[str]:
     return lines
 
 
-def markdown(t: dict, notes: str = "", command: str = REPORT_COMMAND) -> str:
+def markdown(t: dict, notes: str = "", command: str = REPORT_COMMAND, figures: dict[str, str] | None = None) -> str:
+    """figures: {table heading's key ("tab1", "tab2"): file name of its training-curve figure}."""
+    figures = figures or {}
+
+    def figure(tab: str) -> list[str]:
+        return [f"Training curves: [{figures[tab]}]({figures[tab]}).", ""] if tab in figures else []
+
     lines = ["# Map-based system: Tables I, II and IV", "",
              "Ours: Fetch in our kinematic map-based system (`hpd_rearrange/mapmm`), 100 episodes of the pinned "
              "evaluation set per task, deterministic actions, mean ± std over training seeds (a row with fewer than "
              f"{SEEDS_PER_CELL} seeds says how many). Paper: Husky + UR5 in Gazebo/ROS — a different robot and "
              "simulator, shown for reference only. A row scored before its runs' budget says at which step "
              f"(mid-training). Regenerate with `{command}`.", ""]
-    lines += ["## Table I — SSD against its baselines", "", *_head(TASKS)]
+    lines += ["## Table I — SSD against its baselines", "", *figure("tab1"), *_head(TASKS)]
     for label, cells in t["tab1"].items():
         lines.append(f"| {_row_label(label, list(cells.values()))} | "
                      + " | ".join(_fmt(cells[k], m) for k in TASKS for m in METRICS) + " |")
     for label, per in PAPER_TAB1.items():
         lines.append(f"| *paper: {label}* | " + " | ".join(x for k in TASKS for x in _paper(per[k])) + " |")
-    lines += ["", "## Table II — SPD against RL fine-tuning and RL&KL", "", *_head(TASKS)]
+    lines += ["", "## Table II — SPD against RL fine-tuning and RL&KL", "", *figure("tab2"), *_head(TASKS)]
     for label, cells in t["tab2"].items():
         lines.append(f"| {_row_label(label, list(cells.values()))} | "
                      + " | ".join(_fmt(cells[k], m) for k in TASKS for m in METRICS) + " |")
@@ -288,6 +295,29 @@ def _curves(results: Path, names: list[str]) -> list[dict]:
     return out
 
 
+def mean_curve(cs: list[dict], field: str, key: str = "main"):
+    """(steps, mean, std) of one training-curve series ("success" or "return" of one task) over
+    seeds, cut to the shortest run and without the points where no seed has a value yet (before the
+    first finished episode there is no rate)."""
+    import numpy as np
+
+    n = min(len(c["step"]) for c in cs)
+    steps = np.asarray(cs[0]["step"][:n], dtype=float)
+    vals = np.asarray([[np.nan if v is None else v for v in (c[field].get(key) or [None] * n)[:n]] for c in cs],
+                      dtype=float)
+    seen = ~np.isnan(vals).all(0)
+    steps, vals = steps[seen], vals[:, seen]
+    if not vals.size:
+        return steps, steps, steps
+    return steps, np.nanmean(vals, 0), np.nanstd(vals, 0)
+
+
+def _band(ax, cs: list[dict], field: str, colour: str, label: str, **line) -> None:
+    steps, mu, sd = mean_curve(cs, field)
+    ax.plot(steps, mu, color=colour, label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})", **line)
+    ax.fill_between(steps, mu - sd, mu + sd, color=colour, alpha=0.2)
+
+
 def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     """Main-task success (top) and IK failures per episode (bottom) of Table I's methods; False if
     there is nothing to draw."""
@@ -307,14 +337,7 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
             if not cs:
                 continue
             drawn = True
-            n = min(len(c["step"]) for c in cs)
-            steps = np.asarray(cs[0]["step"][:n], dtype=float)
-            succ = np.asarray([[np.nan if v is None else v for v in c["success"].get("main", [])[:n]] for c in cs])
-            seen = ~np.isnan(succ).all(0)  # before the first finished main episode there is no rate
-            steps, succ = steps[seen], succ[:, seen]
-            mu, sd = np.nanmean(succ, 0), np.nanstd(succ, 0)
-            axes[0][j].plot(steps, mu, color=colour[m], label=f"{label} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")
-            axes[0][j].fill_between(steps, mu - sd, mu + sd, color=colour[m], alpha=0.2)
+            _band(axes[0][j], cs, "success", colour[m], label)
             ik = [np.asarray(c["episode_stats"].get("ik_failures", []), dtype=float) for c in cs]
             ik = [a for a in ik if a.size]
             if ik:
@@ -338,12 +361,58 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     return True
 
 
+def plot_finetune_curves(results: Path, seeds: list[int], path: Path) -> bool:
+    """Table II's fine-tunes while training, one column per direction: the new task's main-task
+    success (top) and return (bottom) for RL, RL&KL and SPD, beside N²M²+SSD trained on the new
+    task from scratch (dashed); False if there is nothing to draw. How much of the old task each
+    keeps is in the table: training curves only see the task being trained."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(TASKS), figsize=(5.2 * len(TASKS), 6.6), squeeze=False)
+    colour = {m: f"C{i + 3}" for i, m in enumerate(FINETUNE)}
+    drawn = False
+    for j, source in enumerate(TASKS):
+        target = OTHER[source]
+        lines = [(FINETUNE[m], colour[m], [tab2_run(m, source, s).name for s in seeds], {}) for m in FINETUNE]
+        lines.append((f"{TAB1_METHODS['ssd']} from scratch", "C2", [tab1_run("ssd", target, s).name for s in seeds],
+                      {"linestyle": "--"}))
+        tuned = False
+        for label, col, names, style in lines:
+            cs = _curves(results, names)
+            if not cs:
+                continue
+            tuned |= style == {}
+            for i, field in enumerate(("success", "return")):
+                _band(axes[i][j], cs, field, col, label, **style)
+        drawn |= tuned  # a panel with only the from-scratch reference is not a fine-tune figure
+        axes[0][j].set_title(f"prior trained on {task_label(source)}, fine-tuned on {task_label(target)}",
+                             fontsize=10)
+        axes[0][j].set_ylim(-0.02, 1.02)
+        axes[0][j].set_ylabel(f"{task_label(target)} success (last 100 episodes)")
+        axes[1][j].set_ylabel(f"{task_label(target)} return (recent episodes)")
+        axes[1][j].set_xlabel("environment steps of the fine-tune")
+        if axes[0][j].get_legend_handles_labels()[0]:
+            axes[0][j].legend(fontsize=8)
+    if not drawn:
+        plt.close(fig)
+        return False
+    save_figure(fig, path, dpi=100)
+    return True
+
+
 def write_report(results: Path, out: Path, seeds: list[int], notes: str = "",
                  command: str = REPORT_COMMAND) -> dict:
     t = build(results, seeds)
-    atomic_write_text(out / "TABLES.md", markdown(t, notes, command))
+    figures = {}
+    if plot_curves(results, seeds, out / "curves.png"):
+        figures["tab1"] = "curves.png"
+    if plot_finetune_curves(results, seeds, out / "curves_tab2.png"):
+        figures["tab2"] = "curves_tab2.png"
+    atomic_write_text(out / "TABLES.md", markdown(t, notes, command, figures))
     plain = {tab: {row: {task: c for task, c in cells.items()} for row, cells in rows.items()}
              for tab, rows in t.items()}
     atomic_write_text(out / "tables.json", json.dumps(plain, indent=1) + "\n")
-    plot_curves(results, seeds, out / "curves.png")
     return t
