@@ -318,6 +318,20 @@ def _band(ax, cs: list[dict], field: str, colour: str, label: str, **line) -> No
     ax.fill_between(steps, mu - sd, mu + sd, color=colour, alpha=0.2)
 
 
+def _finish(fig, axes, drawn: bool, path: Path) -> bool:
+    """Legends on the top row's panels that have lines; save the figure if anything was drawn."""
+    import matplotlib.pyplot as plt
+
+    for ax in axes[0]:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    if not drawn:
+        plt.close(fig)
+        return False
+    save_figure(fig, path, dpi=100)
+    return True
+
+
 def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
     """Main-task success (top) and IK failures per episode (bottom) of Table I's methods; False if
     there is nothing to draw."""
@@ -352,13 +366,7 @@ def plot_curves(results: Path, seeds: list[int], path: Path) -> bool:
         axes[0][j].set_ylabel("success (last 100 episodes)")
         axes[1][j].set_ylabel(f"IK failures per episode (mean of {IK_WINDOW} log points)")
         axes[1][j].set_xlabel("environment steps")
-        if axes[0][j].get_legend_handles_labels()[0]:
-            axes[0][j].legend(fontsize=8)
-    if not drawn:
-        plt.close(fig)
-        return False
-    save_figure(fig, path, dpi=100)
-    return True
+    return _finish(fig, axes, drawn, path)
 
 
 def plot_finetune_curves(results: Path, seeds: list[int], path: Path) -> bool:
@@ -394,13 +402,7 @@ def plot_finetune_curves(results: Path, seeds: list[int], path: Path) -> bool:
         axes[0][j].set_ylabel(f"{task_label(target)} success (last 100 episodes)")
         axes[1][j].set_ylabel(f"{task_label(target)} return (recent episodes)")
         axes[1][j].set_xlabel("environment steps of the fine-tune")
-        if axes[0][j].get_legend_handles_labels()[0]:
-            axes[0][j].legend(fontsize=8)
-    if not drawn:
-        plt.close(fig)
-        return False
-    save_figure(fig, path, dpi=100)
-    return True
+    return _finish(fig, axes, drawn, path)
 
 
 def write_report(results: Path, out: Path, seeds: list[int], notes: str = "",
