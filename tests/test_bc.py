@@ -102,7 +102,7 @@ def test_bc_loss_dimension_weights():
     for loss in ("nll", "mse"):
         base = bc_loss(policy, w, loss)
         torch.testing.assert_close(bc_loss(policy, w, loss, [1.0] * 10), base)
-        assert float(bc_loss(policy, w, loss, [0.0] * 10)) == 0.0
+        assert float(bc_loss(policy, w, loss, [0.0] * 10).detach()) == 0.0
         grasp_only = bc_loss(policy, w, loss, [0.0] * 9 + [1.0])
         rest = bc_loss(policy, w, loss, [1.0] * 9 + [0.0])
         torch.testing.assert_close(grasp_only + rest, base)

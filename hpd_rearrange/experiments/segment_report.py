@@ -269,7 +269,8 @@ def plot(t: dict, path: Path, diverged: dict[str, dict] | None = None) -> bool:
         ax.set_xlabel("fine-tuning env steps (0: the prior)")
         ax.set_ylabel("%")
         ax.set_ylim(-2, 102)
-        ax.legend(fontsize=7, loc="best")
+        if ax.get_legend_handles_labels()[0]:  # a panel with no scored run has nothing to name
+            ax.legend(fontsize=7, loc="best")
     save_figure(fig, path, dpi=100)
     return True
 
