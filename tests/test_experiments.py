@@ -412,13 +412,15 @@ def test_report_tables_seed_counts_and_claims(tmp_path):
                and "seed 2 0/0 vs 90/90 (ahead on both in 2 of 3) (seeds: 3, 3)" in x for x in claims(t)), claims(t)
     one = build(results, [0])  # one seed each: no spread to compare with, the seed counts say so
     assert any("on Task 1: **yes** — TCR 80 vs 50, PSR 80 vs 50 (seeds: 1, 1)" in x for x in claims(one)), claims(one)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "curves_tab2.png").write_bytes(b"an earlier report's figure")
     write_report(results, tmp_path / "out", [0, 1, 2], notes="tuned nothing")
     assert (tmp_path / "out" / "curves.png").stat().st_size > 1000
     doc = json.loads((tmp_path / "out" / "tables.json").read_text())
     assert doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][0] != doc["tab1"]["N²M² + SSD"]["task1"]["config_sha256"][1]
     md = (tmp_path / "out" / "TABLES.md").read_text()
     assert "## Notes\n\ntuned nothing" in md
-    # Table I's figure is linked; Table II has no fine-tune yet, so no figure and no link
+    # Table I's figure is linked; Table II has no fine-tune yet, so no figure (the stale one is gone) and no link
     assert "Training curves: [curves.png](curves.png)" in md and "curves_tab2" not in md
     assert not (tmp_path / "out" / "curves_tab2.png").exists()
     # a segment's cells (scored before the runs' budget) say at which step; a finished one does not

@@ -209,7 +209,6 @@ def test_a_mean_bound_clamps_only_beyond_it_and_counts_the_means_it_holds():
     with torch.no_grad():
         for net in (free, bounded):
             net.mean.weight[0].fill_(30.0)  # action 0's mean far beyond the bound, of either sign
-    with torch.no_grad():
         mean_free, mean_bounded = free.dist(obs)[0], bounded.dist(obs)[0]
     assert float(mean_free[:, 0].abs().max()) > 50.0
     assert float(mean_bounded[:, 0].abs().max()) == 5.0

@@ -118,18 +118,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {out / 'TRAJECTORY.md'}, {out / 'trajectory.json'} and {out / 'trajectory.png'}")
             return 0
         if args.cmd == "report":
-            from .report import REPORT_COMMAND, write_report
+            from .report import FIGURES, REPORT_COMMAND, write_report
 
             out = Path(args.out) if args.out else results.parent
             notes_file = out / "table_notes.md"
             command = REPORT_COMMAND + (
                 f" --seeds {args.seeds}" if args.seeds != 3 else "") + (
                 f" --results {args.results}" if args.results else "") + (f" --out {args.out}" if args.out else "")
-            figures = [out / "curves.png", out / "curves_tab2.png"]
-            for f in figures:
-                f.unlink(missing_ok=True)  # drawn again below, if there are curves to draw
             write_report(results, out, seeds, notes_file.read_text() if notes_file.is_file() else "", command)
-            drawn = [str(f) for f in figures if f.is_file()]
+            drawn = [str(out / name) for name in FIGURES.values() if (out / name).is_file()]
             print(f"wrote {out / 'TABLES.md'}, {out / 'tables.json'}"
                   + (f" and {', '.join(drawn)}" if drawn else " (no training curves to draw)"))
             return 0

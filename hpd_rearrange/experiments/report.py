@@ -405,14 +405,20 @@ def plot_finetune_curves(results: Path, seeds: list[int], path: Path) -> bool:
     return _finish(fig, axes, drawn, path)
 
 
+# The training-curve figure of each table that has one, written beside TABLES.md.
+FIGURES = {"tab1": "curves.png", "tab2": "curves_tab2.png"}
+
+
 def write_report(results: Path, out: Path, seeds: list[int], notes: str = "",
                  command: str = REPORT_COMMAND) -> dict:
     t = build(results, seeds)
     figures = {}
-    if plot_curves(results, seeds, out / "curves.png"):
-        figures["tab1"] = "curves.png"
-    if plot_finetune_curves(results, seeds, out / "curves_tab2.png"):
-        figures["tab2"] = "curves_tab2.png"
+    for tab, draw in (("tab1", plot_curves), ("tab2", plot_finetune_curves)):
+        path = out / FIGURES[tab]
+        if draw(results, seeds, path):
+            figures[tab] = FIGURES[tab]
+        else:
+            path.unlink(missing_ok=True)  # an earlier report's figure would not match these tables
     atomic_write_text(out / "TABLES.md", markdown(t, notes, command, figures))
     plain = {tab: {row: {task: c for task, c in cells.items()} for row, cells in rows.items()}
              for tab, rows in t.items()}
