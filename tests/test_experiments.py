@@ -752,6 +752,28 @@ def test_the_forgetting_claim_is_answered_only_where_the_prior_has_points_to_los
     assert any("SPD keeps Task 1's TCR within 5 points while RL fine-tuning loses ≥ 10: **yes** — Task 1 TCR: "
                "task-specific 70, after SPD 68, after RL 40" in x for x in lines), lines
     assert any("SPD keeps Task 2's TCR" in x and "not measured yet" in x for x in lines), lines
+    # more task-specific seeds than fine-tuned ones: the fine-tunes are held to the priors they started
+    # from (seed 0's 70), not to the mean over seeds they did not start from (43, which RL is within 10 of)
+    for s in (1, 2):
+        _fake_result(results, tab1_run("ssd", "task1", s).name, "task1", 30, 0)
+    lines = claims(build(results, [0, 1, 2]))
+    assert any("SPD keeps Task 1's TCR within 5 points while RL fine-tuning loses ≥ 10: **yes** — Task 1 TCR: "
+               "task-specific 70 (the fine-tunes' prior, seed 0; Table I's cell: 43), after SPD 68, after RL 40 "
+               "(seeds: 3, 1, 1)" in x for x in lines), lines
+    # a prior trained again for its checkpoint: the fine-tunes read the retraining's weights, so they
+    # are held to its score (75: SPD's 68 is 7 below it), while Table I keeps the first training's
+    rep = results / tab1_run("ssd", "task1", 0).name / "reproduction.json"
+    rep.write_text(json.dumps({"task1": {"kept": {"metrics": {"TCR": 70}}, "retrained": {"metrics": {
+        "AIKF": 1.0, "ABC": 0.0, "TCR": 75.0, "PSR": 70.0, "episodes": 100}}}}))
+    t = build(results, [0, 1, 2])
+    assert t["priors"]["task1"][0]["TCR"] == 75 and t["priors"]["task1"][1]["TCR"] == 30
+    assert any("SPD keeps Task 1's TCR within 5 points while RL fine-tuning loses ≥ 10: **no** — Task 1 TCR: "
+               "task-specific 75 (the fine-tunes' prior, seed 0; Table I's cell: 43), after SPD 68" in x
+               for x in claims(t)), claims(t)
+    rep.write_text(json.dumps({"task1": {"kept": {}}}))
+    with pytest.raises(ValueError, match=r"reproduction.json: field 'task1.retrained.metrics.TCR' is missing"):
+        build(results, [0])
+    rep.unlink()
     # a Task 2 prior that completes nothing leaves RL nothing to forget: neither yes nor no
     _fake_result(results, tab1_run("ssd", "task2", 0).name, "task2", 0, 0)
     _fake_result(results, tab2_run("spd", "task2", 0).name, "task2", 0, 0)

@@ -142,8 +142,9 @@ def _head(tasks) -> list[str]:
 
 
 def build(results: Path, seeds: list[int]) -> dict:
-    """{table: {row label: {task: cell or None}}} for the three tables."""
-    out: dict = {"tab1": {}, "tab2": {}, "tab4": {}}
+    """{table: {row label: {task: cell or None}}} for the three tables, and under "priors" {task:
+    {seed: metrics of Table II's prior of that seed}} (see prior_scores)."""
+    out: dict = {"tab1": {}, "tab2": {}, "tab4": {}, "priors": {t: prior_scores(results, t, seeds) for t in TASKS}}
     for m, label in TAB1_METHODS.items():
         out["tab1"][label] = {t: cell(results, [tab1_run(m, t, s) for s in seeds], t) for t in TASKS}
     out["tab2"]["N²M² + SSD (Task-specific)"] = {t: cell(results, [tab1_run("ssd", t, s) for s in seeds], t)
@@ -203,6 +204,34 @@ def forgetting_holds(prior_tcr: float, spd_tcr: float, rl_tcr: float) -> bool:
     return prior_tcr - spd_tcr <= 5 and prior_tcr - rl_tcr >= 10
 
 
+def prior_scores(results: Path, src: str, seeds: list[int]) -> dict[int, dict]:
+    """Per seed, the metrics on `src` of the weights Table II's fine-tunes of that seed start from
+    (the task-specific run of that seed), with where they come from. A run trained again for its
+    checkpoint keeps its first results in Table I, while its fine-tunes read the retraining's
+    policy file: its score is the retraining's, from reproduction.json."""
+    out = {}
+    for s in seeds:
+        name = tab1_run("ssd", src, s).name
+        rep = results / name / "reproduction.json"
+        if rep.is_file() and src in (doc := json.loads(rep.read_text())):
+            metrics = (doc[src].get("retrained") or {}).get("metrics") if isinstance(doc[src], dict) else None
+            if not isinstance(metrics, dict) or "TCR" not in metrics:
+                raise ValueError(f"{rep}: field '{src}.retrained.metrics.TCR' is missing")
+            out[s] = {**metrics, "from": f"{name}/reproduction.json (retrained)"}
+        elif (d := _load(results, name, src)) is not None:
+            out[s] = {**episode_metrics(d["runs"][0]["episodes"]), "from": f"{name}/{src}.json"}
+    return out
+
+
+def prior_on_seeds(priors: dict[int, dict], *finetunes: dict) -> tuple[float | None, list[int]]:
+    """The mean TCR of the priors of the seeds the fine-tunes share, and those seeds; None where a
+    prior is not scored."""
+    seeds = sorted(set.intersection(*(set(c["by_seed"]) for c in finetunes)))
+    if not seeds or any(s not in priors for s in seeds):
+        return None, seeds
+    return sum(priors[s]["TCR"] for s in seeds) / len(seeds), seeds
+
+
 def claims(t: dict) -> list[str]:
     """The paper's claims, answered by our numbers where they exist, with the seeds behind each."""
     lines = []
@@ -231,13 +260,21 @@ def claims(t: dict) -> list[str]:
         spd = t["tab2"][f"N²M² + SSD ({task_label(src)}) + SPD ({task_label(OTHER[src])})"][src]
         rl = t["tab2"][f"N²M² + SSD ({task_label(src)}) + RL ({task_label(OTHER[src])})"][src]
         ok, detail = None, ""
-        if own and nothing_to_forget(_mean(own, "TCR")):
+        # held to the weights the fine-tunes started from (their seeds' priors), not to Table I's cell
+        prior, prior_seeds = (prior_on_seeds(t["priors"][src], spd, rl) if own and spd and rl
+                              else (None, []))
+        differs = prior is not None and (prior_seeds != sorted(own["by_seed"]) or round(prior) != round(_mean(own, "TCR")))
+        of_seeds = (f" (the fine-tunes' prior{'s' if len(prior_seeds) > 1 else ''}, seed{'s' if len(prior_seeds) > 1 else ''} "
+                    f"{', '.join(map(str, prior_seeds))}; Table I's cell: {_mean(own, 'TCR'):.0f})" if differs else "")
+        if prior is None and own:
+            prior = _mean(own, "TCR")
+        if own and nothing_to_forget(prior):
             ok = "not testable"
-            detail = (f"the task-specific policy's {task_label(src)} TCR is {_mean(own, 'TCR'):.0f}, so RL "
+            detail = (f"the task-specific policy's {task_label(src)} TCR is {prior:.0f}{of_seeds}, so RL "
                       f"fine-tuning has no 10 points to lose{_seeds(own)}")
         elif own and spd and rl:
-            ok = forgetting_holds(_mean(own, "TCR"), _mean(spd, "TCR"), _mean(rl, "TCR"))
-            detail = (f"{task_label(src)} TCR: task-specific {_mean(own, 'TCR'):.0f}, after SPD "
+            ok = forgetting_holds(prior, _mean(spd, "TCR"), _mean(rl, "TCR"))
+            detail = (f"{task_label(src)} TCR: task-specific {prior:.0f}{of_seeds}, after SPD "
                       f"{_mean(spd, 'TCR'):.0f}, after RL {_mean(rl, 'TCR'):.0f}{_seeds(own, spd, rl)}")
         answer(ok, f"SPD keeps {task_label(src)}'s TCR within 5 points while RL fine-tuning loses ≥ 10", detail)
     allc = t["tab4"]["all sub-skills"]["task2"]
