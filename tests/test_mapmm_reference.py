@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from hpd_rearrange.mapmm.generator import generate_episode
@@ -119,3 +120,26 @@ def test_run_reference_plays_the_next_plan_variant_only_where_the_previous_ones_
     assert [r["ik_failures"] for r in single] == [1, 1, 1, 1]
     recs1, _ = run_reference([Ep(i) for i in range(4)], "task1", variants=PLAN_VARIANTS[:1])
     assert [r["completed"] for r in recs1] == [True, False, False, False] and len(played) == 5
+
+
+def test_spd_prior_reward_is_task1s_reward_function_on_every_row():
+    """SPD's R (`info["prior_reward"]`) is Task 1's reward function on every row: it pays nothing
+    for a door. Played by the reference: on open rows R⁺ = reward − R over an episode is the two
+    door goals' bonuses and the success that completes the door; on Task 2 main rows the door
+    goals' bonuses alone (the success is the place's, which Task 1 pays too); on pick rows 0."""
+    from hpd_rearrange.mapmm.evaluate import play_episodes
+    from hpd_rearrange.mapmm.reference import _ReferenceOnEnv
+    from hpd_rearrange.mapmm.tasks import RewardConfig
+
+    rc = RewardConfig()
+    for task, n, r_plus in (("open", 2, 2 * rc.goal + rc.success), ("pick", 2, 0.0), ("task2", 1, 2 * rc.goal)):
+        eps = [generate_episode(task, i, 21) for i in range(n)]
+        prior_return = torch.zeros(len(eps), dtype=torch.float64)
+
+        def add(start, obs, action, goal, info, live, acc=prior_return):
+            acc[start:start + len(live)] += torch.where(live, info["prior_reward"], 0.0).double()
+
+        recs = play_episodes(eps, "task2", _ReferenceOnEnv(PLAN_VARIANTS[0]), on_step=add)
+        assert all(r["completed"] for r in recs), (task, recs)
+        got = [r["return"] - float(p) for r, p in zip(recs, prior_return, strict=True)]
+        assert got == [pytest.approx(r_plus, abs=1e-3)] * len(eps), (task, got)

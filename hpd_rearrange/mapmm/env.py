@@ -370,7 +370,11 @@ class MapMMVecEnv:
         goal_bonus = rc.goal * reached.float()
         base_r = -rc.collision * base_hit.float() - ik_pen - smooth + rc.success * success.float()
         reward = base_r + goal_bonus
-        prior_reward = torch.where(self.task_index == 0, base_r + goal_bonus * (~door_goal).float(), reward)
+        # SPD's R: Task 1's reward function, which pays nothing for a door — neither a door goal's
+        # bonus nor the success that completes one (the open sub-skill's) — on every row; what the
+        # door adds is R⁺. Rows without door goals (Task 1, navigate, avoid, pick, place): R = reward.
+        door_pay = (goal_bonus + rc.success * success.float()) * door_goal.float()
+        prior_reward = reward - door_pay
         terminated = success | (self.ik_failures >= FAILURE_LIMIT) | (self.base_collisions >= FAILURE_LIMIT) | (self.stall >= STALL_STEPS)
         self.t += 1
         self.ep_return += reward

@@ -32,8 +32,10 @@ Reward (every task; N²M²'s terms plus task progress), per step:
 An episode terminates when the last goal is reached (success), at 20 IK failures or 20 base
 collisions (the paper's threshold, N²M²'s rule), or when the desired pose has waited 50 steps at a
 goal it cannot reach (N²M²'s no-progress rule); it is truncated at its step budget (the gripper
-path's length at full speed + 300 steps). `prior_reward` (for SPD): the reward without the door
-goals' bonuses — Task 1's reward function — on main rows, `reward` on sub-skill rows.
+path's length at full speed + 300 steps). `prior_reward` (for SPD's R⁺ = reward − ω·R): Task 1's reward
+function on every row, i.e. the reward without what a door pays — its goals' bonuses and, on open
+rows, the success that completes the door — so R = reward on rows without door goals (Task 1 and
+the navigate, avoid, pick and place sub-skills) and R⁺ is the door's pay on Task 2 main and open rows.
 
 Stage oracle w_i(s) (main rows only, one-hot over the sub-skills, never observed by the policy):
 current goal door_grasp/door_open → `open` within 2.5 m of the handle; pick/place goal → `pick` /
