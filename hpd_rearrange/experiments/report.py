@@ -144,11 +144,12 @@ def _head(tasks) -> list[str]:
 def build(results: Path, seeds: list[int]) -> dict:
     """{table: {row label: {task: cell or None}}} for the three tables, and under "priors" {task:
     {seed: metrics of Table II's prior of that seed}} (see prior_scores)."""
-    out: dict = {"tab1": {}, "tab2": {}, "tab4": {}, "priors": {t: prior_scores(results, t, seeds) for t in TASKS}}
+    out: dict = {"tab1": {}, "tab2": {}, "tab4": {}}
     for m, label in TAB1_METHODS.items():
         out["tab1"][label] = {t: cell(results, [tab1_run(m, t, s) for s in seeds], t) for t in TASKS}
     out["tab2"]["N²M² + SSD (Task-specific)"] = {t: cell(results, [tab1_run("ssd", t, s) for s in seeds], t)
                                                  for t in TASKS}
+    out["priors"] = {t: prior_scores(results, t, out["tab2"]["N²M² + SSD (Task-specific)"][t]) for t in TASKS}
     for m, mlabel in FINETUNE.items():
         for src in TASKS:
             label = f"N²M² + SSD ({task_label(src)}) + {mlabel} ({task_label(OTHER[src])})"
@@ -204,13 +205,13 @@ def forgetting_holds(prior_tcr: float, spd_tcr: float, rl_tcr: float) -> bool:
     return prior_tcr - spd_tcr <= 5 and prior_tcr - rl_tcr >= 10
 
 
-def prior_scores(results: Path, src: str, seeds: list[int]) -> dict[int, dict]:
-    """Per seed, the metrics on `src` of the weights Table II's fine-tunes of that seed start from
-    (the task-specific run of that seed), with where they come from. A run trained again for its
-    checkpoint keeps its first results in Table I, while its fine-tunes read the retraining's
-    policy file: its score is the retraining's, from reproduction.json."""
+def prior_scores(results: Path, src: str, own: dict | None) -> dict[int, dict]:
+    """Per seed of the task-specific cell `own` on `src`, the metrics of the weights Table II's
+    fine-tunes of that seed start from, with where they come from. A run trained again for its
+    checkpoint keeps its first results in Table I (the cell's), while its fine-tunes read the
+    retraining's policy file: its score is the retraining's, from reproduction.json."""
     out = {}
-    for s in seeds:
+    for s, kept in (own["by_seed"] if own else {}).items():
         name = tab1_run("ssd", src, s).name
         rep = results / name / "reproduction.json"
         if rep.is_file() and src in (doc := json.loads(rep.read_text())):
@@ -218,8 +219,8 @@ def prior_scores(results: Path, src: str, seeds: list[int]) -> dict[int, dict]:
             if not isinstance(metrics, dict) or "TCR" not in metrics:
                 raise ValueError(f"{rep}: field '{src}.retrained.metrics.TCR' is missing")
             out[s] = {**metrics, "from": f"{name}/reproduction.json (retrained)"}
-        elif (d := _load(results, name, src)) is not None:
-            out[s] = {**episode_metrics(d["runs"][0]["episodes"]), "from": f"{name}/{src}.json"}
+        else:
+            out[s] = {**kept, "from": f"{name}/{src}.json"}
     return out
 
 
@@ -261,13 +262,14 @@ def claims(t: dict) -> list[str]:
         rl = t["tab2"][f"N²M² + SSD ({task_label(src)}) + RL ({task_label(OTHER[src])})"][src]
         ok, detail = None, ""
         # held to the weights the fine-tunes started from (their seeds' priors), not to Table I's cell
-        prior, prior_seeds = (prior_on_seeds(t["priors"][src], spd, rl) if own and spd and rl
-                              else (None, []))
-        differs = prior is not None and (prior_seeds != sorted(own["by_seed"]) or round(prior) != round(_mean(own, "TCR")))
-        of_seeds = (f" (the fine-tunes' prior{'s' if len(prior_seeds) > 1 else ''}, seed{'s' if len(prior_seeds) > 1 else ''} "
-                    f"{', '.join(map(str, prior_seeds))}; Table I's cell: {_mean(own, 'TCR'):.0f})" if differs else "")
-        if prior is None and own:
-            prior = _mean(own, "TCR")
+        prior, prior_seeds = prior_on_seeds(t["priors"][src], spd, rl) if own and spd and rl else (None, [])
+        of_seeds = ""
+        if prior is None:
+            prior = _mean(own, "TCR")  # None without a task-specific cell
+        elif prior_seeds != sorted(own["by_seed"]) or round(prior) != round(_mean(own, "TCR")):
+            plural = "s" if len(prior_seeds) > 1 else ""
+            of_seeds = (f" (the fine-tunes' prior{plural}, seed{plural} {', '.join(map(str, prior_seeds))}; "
+                        f"Table I's cell: {_mean(own, 'TCR'):.0f})")
         if own and nothing_to_forget(prior):
             ok = "not testable"
             detail = (f"the task-specific policy's {task_label(src)} TCR is {prior:.0f}{of_seeds}, so RL "
